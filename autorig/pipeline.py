@@ -986,7 +986,8 @@ class Models:
         """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,)."""
         import torch
 
-        from autorig.models.jointnet import decode_heatmaps, heatmap_to_world, occupancy_mask, sdf_to_input
+        from autorig.models.joint_decode import decode_joints
+        from autorig.models.jointnet import sdf_to_input
 
         hp = self.jointnet.hparams
         vs = float(sdf.spec.voxel_size)
@@ -997,11 +998,9 @@ class Models:
         x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
         with torch.inference_mode():
             logits = self.jointnet(x)[-1]
-            mask = occupancy_mask(vals, torch.tensor([vs], device=self.device))
-            idx = decode_heatmaps(logits, mask)
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
-        pos = heatmap_to_world(idx.cpu().numpy(), np.asarray(sdf.spec.origin, dtype=np.float64)[None],
-                               np.array([vs]), R)[0]
+        pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
+                            getattr(self.jointnet, "decode", None))[0]
         return pos, conf.cpu().numpy()
 
     def predict_rotations(self, joints: np.ndarray, **_) -> np.ndarray:

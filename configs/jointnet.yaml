@@ -29,8 +29,15 @@ model:
 loss:
   integral_weight: 0.0  # soft-argmax L1 position loss weight (0: BCE only, as in the paper)
   pos_weight: 1.0       # BCE weight on the target mass (1: plain BCE)
+  symmetric_pairs: false  # left/right channels learn both sides' Gaussians; decode.method must be skeleton
 decode:
-  margin_voxels: 1.0    # argmax restricted to heatmap voxels with SDF <= this many input voxels
+  method: argmax        # argmax (per heatmap, as in the paper) | skeleton (autorig/models/joint_decode.py)
+  margin_voxels: 1.0    # peaks restricted to heatmap voxels with SDF <= this many input voxels
+  k: 4                  # skeleton: local maxima kept per heatmap
+  w_len: 1.0            # skeleton: bone-length prior weight (prior measured on the training split)
+  w_out: 0.0            # skeleton: weight of bone segments leaving the mesh (voxels outside)
+  w_overlap: 5.0        # skeleton: penalty per shared peak between a left and a right limb
+  w_face: 10.0          # skeleton: weight of the knee/toe facing cue when naming left and right
 train:
   epochs: 30
   batch_size: 2

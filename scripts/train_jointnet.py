@@ -5,8 +5,9 @@
     python -m torch.distributed.run --nproc_per_node 2 scripts/train_jointnet.py --config configs/jointnet.yaml
 
 Config -> data -> model -> optimizer -> loop (tqdm) -> validate per epoch -> CSV -> last/best checkpoints.
-Validation: MPJPE of the decoded joints (argmax in the occupied region + sub-voxel quadratic refinement,
-mapped to the network frame through GridSpec) in units of character height (divided by norm_scale).
+Validation: MPJPE of the decoded joints (decode.method: per-heatmap argmax in the occupied region, or the
+skeleton-aware decoder of autorig/models/joint_decode.py; sub-voxel quadratic refinement, mapped to the
+network frame through GridSpec) in units of character height (divided by norm_scale).
 """
 from __future__ import annotations
 
@@ -20,7 +21,10 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from autorig.models.jointnet import build_jointnet, decode_heatmaps, heatmap_to_world, jointnet_loss, occupancy_mask  # noqa: E402
+from autorig.data.dataset import load_shard  # noqa: E402
+from autorig.errors import InputError  # noqa: E402
+from autorig.models.joint_decode import bone_length_prior, decode_joints  # noqa: E402
+from autorig.models.jointnet import build_jointnet, jointnet_loss  # noqa: E402
 from autorig.skeleton import JOINT_NAMES, NUM_JOINTS  # noqa: E402
 from autorig.train import common  # noqa: E402
 from autorig.train.datasets import JointNetDataset, collate_dense, list_shards  # noqa: E402
@@ -34,17 +38,16 @@ def to_dev(batch: dict, device) -> dict:
 
 
 @torch.no_grad()
-def predict_joints(logits: torch.Tensor, batch: dict, resolution: int, margin_voxels: float) -> np.ndarray:
+def predict_joints(logits: torch.Tensor, batch: dict, resolution: int, decode_cfg: dict) -> np.ndarray:
     """(B, 22, 3) decoded joints in the network frame from the last stack's logits."""
-    mask = occupancy_mask(batch["sdf"], batch["voxel_size"], margin_voxels)
-    idx = decode_heatmaps(logits, mask).cpu().numpy()
-    return heatmap_to_world(idx, batch["origin"].cpu().numpy(), batch["voxel_size"].cpu().numpy(), resolution)
+    return decode_joints(logits, batch["sdf"], batch["origin"].cpu().numpy(), batch["voxel_size"].cpu().numpy(),
+                         resolution, decode_cfg)
 
 
 @torch.no_grad()
 def validate(model, loader, rt, cfg) -> dict:
     model.eval()
-    R, margin = int(cfg["model"]["resolution"]), float(cfg["decode"]["margin_voxels"])
+    R = int(cfg["model"]["resolution"])
     sums = {f"err_{j}": 0.0 for j in range(NUM_JOINTS)}
     sums.update(count=0.0, loss_sum=0.0)
     sigma = float(cfg["model"]["sigma"]) / 2.0
@@ -54,8 +57,9 @@ def validate(model, loader, rt, cfg) -> dict:
             break
         b = to_dev(batch, rt.device)
         outs = model(b["input"])
-        sums["loss_sum"] += float(jointnet_loss(outs, b["joints_hm"], sigma).bce) * len(b["input"])
-        pred = predict_joints(outs[-1], b, R, margin)
+        sym = bool(cfg["loss"].get("symmetric_pairs", False))
+        sums["loss_sum"] += float(jointnet_loss(outs, b["joints_hm"], sigma, symmetric_pairs=sym).bce) * len(b["input"])
+        pred = predict_joints(outs[-1], b, R, cfg["decode"])
         err = np.linalg.norm(pred - batch["joints"].numpy(), axis=-1) / batch["height"].numpy()[:, None]
         for j in range(NUM_JOINTS):
             sums[f"err_{j}"] += float(err[:, j].sum())
@@ -82,6 +86,13 @@ def main(argv=None) -> int:
     train_shards = list_shards(dc["root"], dc["train_split"])[: dc.get("max_shards")]
     val_shards = list_shards(dc["root"], dc["val_split"])[: dc.get("max_shards")]
     kw = dict(resolution=mc["resolution"], clip_voxels=mc["clip_voxels"], seed=cfg["seed"], max_poses=dc.get("max_poses"))
+    if lc.get("symmetric_pairs") and cfg["decode"]["method"] != "skeleton":
+        raise InputError("loss.symmetric_pairs needs decode.method=skeleton (argmax cannot name the sides)")
+    # The skeleton decoder's bone-length prior is a statistic of the training characters;
+    # it goes into the saved config, so every checkpoint decodes the way it was validated.
+    mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"] for p in train_shards])
+    cfg["decode"]["prior"] = {"log_ratio_mean": [round(float(x), 6) for x in mu],
+                              "log_ratio_std": [round(float(x), 6) for x in sd]}
     train_ds = JointNetDataset(train_shards, augment=ac["enabled"], flip_prob=ac["flip_prob"], yaw90=ac["yaw90"], **kw)
     val_ds = JointNetDataset(val_shards, augment=False, **kw)
     bs = int(tc["batch_size"])
@@ -134,7 +145,8 @@ def main(argv=None) -> int:
             with autocast(rt, tc["amp"]):
                 outs = model(b["input"])
             loss = jointnet_loss([o.float() for o in outs], b["joints_hm"], sigma_hm,
-                                 integral_weight=lc["integral_weight"], pos_weight=lc["pos_weight"])
+                                 integral_weight=lc["integral_weight"], pos_weight=lc["pos_weight"],
+                                 symmetric_pairs=bool(lc.get("symmetric_pairs", False)))
             opt.zero_grad(set_to_none=True)
             scaler.scale(loss.total).backward()
             if tc.get("grad_clip"):

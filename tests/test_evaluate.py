@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -75,8 +76,12 @@ def test_end_to_end_outputs_and_gt_sanity(synth_dataset, tmp_path):
         # GT rotations + exact inverse LBS must give back the GT T-pose, and re-posing it is exact.
         assert float(r["unposed_error"]) < 1e-4
         assert float(r["repose_error"]) < 1e-4
+        assert float(r["rot_err"]) < 1e-3 and float(r["rot_err_nonleaf"]) < 1e-3
     tf = [r for r in rows if r["method"] == "template_fit"]
     assert all(r["error"] == "" for r in tf)
+    # IK rotations from fitted joints: finite and clearly not the ground truth's
+    assert all(0.5 < float(r["rot_err_nonleaf"]) < 120.0 for r in tf)
+    assert all(not math.isfinite(float(r["rot_err"] or "nan")) for r in rows if r["method"] == "rignet")  # no rotations
     assert all(0.0 < float(r["mpjpe"]) < 0.3 for r in tf)
     # The external rig: 21 joints exact, one off by 0.2 heights -> MPJPE 0.2 / 22 (Hungarian).
     ex = [r for r in rows if r["method"] == "rignet"]

@@ -297,6 +297,7 @@ class Prediction:
         joints: (N, 3) posed joints; parents: (N,).
         weights22: (V, 22) skin weights over the 22 joints, or None.
         bind_joints: (22, 3) T-pose joints, or None; unposed_verts: (V, 3) T-pose mesh, or None.
+        global_rot: (22, 3, 3) bind -> posed global rotations, or None.
         same_topology: joints are the 22, in order.
         warnings: what went wrong without stopping the method.
     """
@@ -306,6 +307,7 @@ class Prediction:
     weights22: np.ndarray | None = None
     bind_joints: np.ndarray | None = None
     unposed_verts: np.ndarray | None = None
+    global_rot: np.ndarray | None = None
     same_topology: bool = True
     warnings: list[str] = field(default_factory=list)
 
@@ -329,7 +331,8 @@ class GTJointsMethod(Method):
         bind = np.asarray(bind_joints_from_pose(sample.joints, sample.rotations, par))
         Mx = lbs_matrices(sample.rotations, sample.joints, bind)
         un = np.asarray(inverse_lbs(sample.verts, sample.weights, Mx))
-        return Prediction(sample.joints.copy(), weights22=sample.weights.copy(), bind_joints=bind, unposed_verts=un)
+        return Prediction(sample.joints.copy(), weights22=sample.weights.copy(), bind_joints=bind, unposed_verts=un,
+                          global_rot=sample.rotations.copy())
 
 
 class TemplateFitMethod(Method):
@@ -344,8 +347,9 @@ class TemplateFitMethod(Method):
         from autorig.evaluate.ik import unpose_with_ik
 
         joints, w = self.fit.run(sample.verts, sample.faces)
-        un, bind, _ = unpose_with_ik(sample.verts, w, joints)
-        return Prediction(joints, weights22=w, bind_joints=bind, unposed_verts=un, warnings=list(self.fit.warnings))
+        un, bind, R = unpose_with_ik(sample.verts, w, joints)
+        return Prediction(joints, weights22=w, bind_joints=bind, unposed_verts=un, global_rot=np.asarray(R),
+                          warnings=list(self.fit.warnings))
 
 
 class OursMethod(Method):
@@ -372,6 +376,7 @@ class OursMethod(Method):
         return Prediction(joints, weights22=np.asarray(res.weights, np.float64),
                           bind_joints=np.asarray(res.bind_joints, np.float64),
                           unposed_verts=np.asarray(res.unposed_verts, np.float64),
+                          global_rot=np.asarray(res.global_rot, np.float64),
                           warnings=list(getattr(res, "warnings", [])))
 
 
@@ -385,8 +390,8 @@ class OursIKMethod(OursMethod):
 
         res, joints = self._run(sample)
         w = np.asarray(res.weights, np.float64)
-        un, bind, _ = unpose_with_ik(sample.verts, w, joints)
-        return Prediction(joints, weights22=w, bind_joints=bind, unposed_verts=un,
+        un, bind, R = unpose_with_ik(sample.verts, w, joints)
+        return Prediction(joints, weights22=w, bind_joints=bind, unposed_verts=un, global_rot=np.asarray(R),
                           warnings=list(getattr(res, "warnings", [])))
 
 
@@ -508,7 +513,9 @@ class ExternalMethod(Method):
 
 METRIC_KEYS = ("mpjpe", "s_emd", "iou", "precision", "recall", "cd_j2j", "cd_j2b", "cd_b2b",
                "skin_precision", "skin_recall", "skin_l1", "skin_dist_avg", "skin_dist_max",
-               "unposed_error", "repose_error")
+               "unposed_error", "repose_error", "rot_err", "rot_err_nonleaf")
+#: joints whose global rotation the posed joint positions constrain (leaves' are free)
+NON_LEAF = np.array([j for j in range(sk.NUM_JOINTS) if j not in sk.LEAVES])
 
 
 def score(sample: Sample, pred: Prediction, tolerance: np.ndarray) -> tuple[dict[str, float], np.ndarray]:
@@ -547,6 +554,12 @@ def score(sample: Sample, pred: Prediction, tolerance: np.ndarray) -> tuple[dict
         out.update(M.skinning_metrics(pred.weights22, sample.weights))
         out.update(M.skinning_deformation_distance(sample.rest_verts, pred.weights22, sample.weights,
                                                    sample.rest_joints, sample.repose_rots, 1.0))
+    if pred.global_rot is not None and pred.same_topology:
+        from autorig.geometry.rotations import geodesic_angle
+
+        ang = np.degrees(np.asarray(geodesic_angle(np.asarray(pred.global_rot, np.float64), sample.rotations)))
+        out["rot_err"] = float(ang[keep].mean())
+        out["rot_err_nonleaf"] = float(ang[np.intersect1d(keep, NON_LEAF)].mean())
     if pred.unposed_verts is not None and pred.bind_joints is not None:
         un = pred.unposed_verts / h
         bj = pred.bind_joints / h

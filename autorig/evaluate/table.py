@@ -18,7 +18,8 @@ EXTRA_COLUMNS = (
     ("cd_j2j", "CD-J2J ↓", "len"), ("cd_j2b", "CD-J2B ↓", "len"), ("cd_b2b", "CD-B2B ↓", "len"),
     ("skin_precision", "Skin P ↑", "pct"), ("skin_recall", "Skin R ↑", "pct"), ("skin_l1", "Skin L1 ↓", "len"),
     ("skin_dist_avg", "Skin dist ↓", "len"), ("unposed_error", "Unposed ↓", "len"),
-    ("repose_error", "Re-pose ↓", "len"), ("seconds", "s / mesh", "sec"),
+    ("repose_error", "Re-pose ↓", "len"), ("rot_err_nonleaf", "Rot non-leaf ↓", "deg"),
+    ("seconds", "s / mesh", "sec"),
 )
 
 
@@ -29,6 +30,8 @@ def _fmt(v, kind: str) -> str:
         return f"{100 * v:.1f}%"
     if kind == "sec":
         return f"{v:.2f}"
+    if kind == "deg":
+        return f"{v:.1f}°"
     return f"{v:.4f}"
 
 

@@ -3,7 +3,9 @@
 ``load_model(path_or_state)`` reads an autorig checkpoint with
 ``torch.load(weights_only=True)``, rebuilds the network named in it from the saved
 config's ``model`` section, loads the weights and returns it in **eval mode**
-(BatchNorm running statistics, no dropout). ``load_jointnet`` / ``load_rotnet`` /
+(BatchNorm running statistics, no dropout). A JointNet also gets ``decode``: the
+saved config's ``decode`` section (how its heatmaps are read; see
+:func:`autorig.models.joint_decode.decode_joints`). ``load_jointnet`` / ``load_rotnet`` /
 ``load_skinnet`` do the same and check the checkpoint holds that network.
 """
 from __future__ import annotations
@@ -52,6 +54,9 @@ def load_model(path_or_state: Any, net: str | None = None, map_location: str | t
         raise InputError(f"checkpoint holds a {saved}, not a {net}")
     model = build_model(saved, state["config"]["model"])
     model.load_state_dict(state["model"])
+    if saved == "jointnet":
+        # older checkpoints have no method: they were all decoded by argmax
+        model.decode = {"method": "argmax", **dict(state["config"].get("decode") or {})}
     model.to(map_location)
     model.eval()
     return model

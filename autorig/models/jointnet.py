@@ -225,8 +225,15 @@ class JointLoss:
     integral: torch.Tensor
 
 
+def symmetrise_pairs(target: torch.Tensor) -> torch.Tensor:
+    """(B, 22, ...) heatmaps -> each left/right pair's channels both become the max of
+    the two: "this is one of the two elbows", without saying which."""
+    flip = torch.as_tensor(FLIP_PERMUTATION, device=target.device)
+    return torch.maximum(target, target[:, flip])
+
+
 def jointnet_loss(outputs: list[torch.Tensor], joints_hm: torch.Tensor, sigma: float,
-                  integral_weight: float = 0.0, pos_weight: float = 1.0) -> JointLoss:
+                  integral_weight: float = 0.0, pos_weight: float = 1.0, symmetric_pairs: bool = False) -> JointLoss:
     """BCE on every stack against on-the-fly Gaussians, plus an optional soft-argmax
     L1 loss (in heatmap voxels / r, i.e. grid fractions) on every stack.
 
@@ -235,9 +242,17 @@ def jointnet_loss(outputs: list[torch.Tensor], joints_hm: torch.Tensor, sigma: f
         joints_hm: (B, J, 3) target heatmap coordinates.
         pos_weight: weight of the target mass (``target * pos_weight``) against the
             background in the BCE; 1 is the paper's plain BCE.
+        symmetric_pairs: train left/right channels on both sides' Gaussians
+            (:func:`symmetrise_pairs`); sides are then assigned when decoding
+            (:mod:`autorig.models.joint_decode`). The soft-argmax term needs one peak per
+            channel, so it is refused here.
     """
+    if symmetric_pairs and integral_weight > 0:
+        raise ValueError("the soft-argmax loss needs one peak per heatmap: not with symmetric_pairs")
     r = outputs[-1].shape[-1]
     target = gaussian_heatmaps(joints_hm.float(), r, sigma)
+    if symmetric_pairs:
+        target = symmetrise_pairs(target)
     bce = outputs[0].new_zeros((), dtype=torch.float32)
     integ = outputs[0].new_zeros((), dtype=torch.float32)
     for o in outputs:

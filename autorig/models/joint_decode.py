@@ -1,0 +1,372 @@
+"""Skeleton-aware decoding of JointNet heatmaps.
+
+Why: taking each heatmap's argmax on its own puts a joint on the wrong body part
+whenever its heatmap also fires on a similar-looking part (an elbow heatmap lights
+both elbows; a hand heatmap lights hand and foot in a crouch). On the builder's
+validation characters the argmax of the cpu profile is 0.109 of height off on
+average, while the best of each heatmap's 3 highest local maxima is 0.043 off: the
+right answer is among the peaks, the argmax picks the wrong one.
+
+So the decoder keeps the ``k`` strongest local maxima of every heatmap and picks one
+per joint so that the skeleton as a whole is plausible (a pictorial-structures
+choice over the kinematic tree):
+
+- unary: the heatmap's log-probability at the peak;
+- every bone (parent peak -> child peak) must run *inside* the mesh: the SDF sampled
+  along the segment is penalised where it is positive (a bone from the left elbow to
+  a peak on the right hand crosses air);
+- every bone length is compared, in log space, with the training characters' bone
+  length relative to the torso (Hips -> Neck), whose joints the heatmaps find well;
+- a left chain and its right mirror may not claim the same peaks.
+
+The spine (Hips .. Head) is chosen by dynamic programming along the chain; each of
+the four limbs (4 joints, k^4 combinations) is scored exhaustively given the spine,
+and the left/right limb pairs are then chosen jointly among their best few
+combinations. Everything is a pure function of arrays; the priors and weights are
+plain numbers that travel inside the JointNet checkpoint (``decode`` entry).
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autorig.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
+
+SPINE: tuple[int, ...] = tuple(JOINT_INDEX[n] for n in ("Hips", "Spine", "Spine1", "Spine2", "Neck", "Head"))
+LIMBS: dict[str, tuple[int, ...]] = {
+    side + part: tuple(JOINT_INDEX[side + n] for n in names)
+    for side in ("Left", "Right")
+    for part, names in (("Arm", ("Shoulder", "Arm", "ForeArm", "Hand")),
+                        ("Leg", ("UpLeg", "Leg", "Foot", "ToeBase")))
+}
+_TORSO = (JOINT_INDEX["Hips"], JOINT_INDEX["Neck"])
+#: score of a padding candidate: far below any log-probability, finite so sums stay ordered
+PAD = -1e6
+
+
+@dataclass
+class DecodeParams:
+    """Weights of the decoder's terms and the bone-length prior.
+
+    ``log_ratio_mean/std``: (22,) per child joint, log(bone length / torso length) over
+    the training characters (index 0, the root, is unused).
+    """
+    k: int = 4
+    w_len: float = 1.0
+    w_out: float = 0.0
+    w_overlap: float = 5.0
+    w_face: float = 10.0
+    overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
+    limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
+    samples: int = 8                 # SDF samples along a bone
+    std_floor: float = 0.12
+    log_ratio_mean: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS))
+    log_ratio_std: np.ndarray = field(default_factory=lambda: np.ones(NUM_JOINTS))
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["log_ratio_mean"] = [float(x) for x in np.asarray(self.log_ratio_mean)]
+        d["log_ratio_std"] = [float(x) for x in np.asarray(self.log_ratio_std)]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "DecodeParams":
+        d = dict(d)
+        for key in ("log_ratio_mean", "log_ratio_std"):
+            if key in d:
+                d[key] = np.asarray(d[key], dtype=np.float64)
+        return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
+
+
+def bone_length_prior(rest_joints) -> tuple[np.ndarray, np.ndarray]:
+    """Log bone-length / torso-length statistics.
+
+    Args:
+        rest_joints: (N, 22, 3) bind-pose joints of N training characters.
+    Returns:
+        mean, std: (22,) per child joint (root entry 0).
+    """
+    J = np.asarray(rest_joints, dtype=np.float64)
+    par = np.asarray(PARENTS)
+    torso = np.linalg.norm(J[:, _TORSO[1]] - J[:, _TORSO[0]], axis=-1)
+    L = np.linalg.norm(J[:, 1:] - J[:, par[1:]], axis=-1)
+    r = np.log(np.maximum(L, 1e-6) / torso[:, None])
+    mean = np.concatenate([[0.0], r.mean(0)])
+    std = np.concatenate([[1.0], r.std(0)])
+    return mean, std
+
+
+def heatmap_peaks(logp: np.ndarray, mask: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``k`` highest local maxima (3^3 neighbourhood, not flat) of each heatmap.
+
+    Args:
+        logp: (J, r, r, r) log-probabilities.
+        mask: (r, r, r) bool, voxels allowed to hold a joint (None: all). A heatmap
+            with fewer than ``k`` allowed maxima repeats its best one with score ``PAD``
+            (never chosen over a real peak).
+    Returns:
+        idx: (J, k, 3) int heatmap indices; score: (J, k) log-probabilities.
+    """
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    J, r = logp.shape[0], logp.shape[-1]
+    idx = np.zeros((J, k, 3), dtype=np.int64)
+    score = np.zeros((J, k))
+    for j in range(J):
+        a = logp[j]
+        # a flat neighbourhood (a saturated background) is not a peak
+        is_max = (a >= maximum_filter(a, size=3, mode="nearest")) & (a > minimum_filter(a, size=3, mode="nearest"))
+        if mask is not None and mask.any():
+            is_max &= mask
+        flat = np.flatnonzero(is_max)
+        if flat.size == 0:
+            flat = np.array([int(np.argmax(a))])
+        order = flat[np.argsort(-a.reshape(-1)[flat])][:k]
+        n = order.size
+        order = np.concatenate([order, np.repeat(order[:1], k - n)])
+        idx[j] = np.stack(np.unravel_index(order, a.shape), -1)
+        score[j] = a.reshape(-1)[order]
+        score[j, n:] = PAD
+    return idx, score
+
+
+def refine_peaks(logp: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Sub-voxel refinement: per axis, a parabola through the peak and its two
+    neighbours (offset clamped to +-0.5; none on a face of the grid).
+
+    Args:
+        logp: (J, r, r, r); idx: (J, 3) int peak per joint.
+    Returns:
+        (J, 3) float heatmap indices.
+    """
+    J, r = logp.shape[0], logp.shape[-1]
+    out = idx.astype(np.float64).copy()
+    jj = np.arange(J)
+    f0 = logp[jj, idx[:, 0], idx[:, 1], idx[:, 2]]
+    for a in range(3):
+        lo, hi = idx.copy(), idx.copy()
+        lo[:, a] = np.clip(idx[:, a] - 1, 0, r - 1)
+        hi[:, a] = np.clip(idx[:, a] + 1, 0, r - 1)
+        fl = logp[jj, lo[:, 0], lo[:, 1], lo[:, 2]]
+        fh = logp[jj, hi[:, 0], hi[:, 1], hi[:, 2]]
+        curv = fl - 2 * f0 + fh
+        ok = (idx[:, a] > 0) & (idx[:, a] < r - 1) & (curv < -1e-8)
+        off = np.where(ok, 0.5 * (fl - fh) / np.where(ok, curv, -1.0), 0.0)
+        out[:, a] += np.clip(off, -0.5, 0.5)
+    return out
+
+
+def _sdf_sampler(sdf: np.ndarray, origin, voxel_size: float):
+    """World points (..., 3) -> SDF in voxels (trilinear; outside the grid = far outside)."""
+    from scipy.ndimage import map_coordinates
+
+    sdf_vox = np.asarray(sdf, dtype=np.float32) / float(voxel_size)
+    origin = np.asarray(origin, dtype=np.float64)
+
+    def at(p):
+        g = (np.asarray(p, dtype=np.float64) - origin) / float(voxel_size) - 0.5
+        shp = g.shape[:-1]
+        v = map_coordinates(sdf_vox, g.reshape(-1, 3).T, order=1, mode="constant", cval=8.0)
+        return v.reshape(shp)
+    return at
+
+
+def _pair_cost(P: np.ndarray, C: np.ndarray, child: int, torso: float, sdf_at, prm: DecodeParams,
+               quantum: float) -> np.ndarray:
+    """Bone cost between every parent candidate and every child candidate.
+
+    The length term is a Gaussian around the prior length whose width is the prior's
+    relative spread plus one heatmap voxel (``quantum``): peaks sit on voxel centres,
+    so a short bone (foot -> toe is ~1.5 heatmap voxels) can measure anything from 0
+    to twice its length, and a purely relative (log) width would punish that without
+    bound.
+
+    Args:
+        P: (Kp, 3), C: (Kc, 3) world positions; quantum: heatmap voxel size.
+    Returns:
+        (Kp, Kc) cost (>= 0): length prior + outside-the-mesh penalty.
+    """
+    d = C[None] - P[:, None]                               # (Kp, Kc, 3)
+    L = np.linalg.norm(d, axis=-1)
+    expect = max(torso, 1e-6) * float(np.exp(prm.log_ratio_mean[child]))
+    width = max(float(prm.log_ratio_std[child]), prm.std_floor) * expect + quantum
+    z = (L - expect) / width
+    t = (np.arange(prm.samples) + 0.5) / prm.samples
+    pts = P[:, None, None] + t[None, None, :, None] * d[:, :, None]   # (Kp, Kc, S, 3)
+    out = np.maximum(sdf_at(pts), 0.0).mean(-1)            # voxels outside, on average
+    return prm.w_len * 0.5 * z * z + prm.w_out * out
+
+
+def _spine(cand, score, torso, sdf_at, prm, q):
+    """Viterbi along Hips -> Head. Returns the chosen candidate per spine joint."""
+    K = cand.shape[1]
+    best = score[SPINE[0]].copy()
+    back = []
+    for a, b in zip(SPINE[:-1], SPINE[1:]):
+        tot = best[:, None] - _pair_cost(cand[a], cand[b], b, torso, sdf_at, prm, q) + score[b][None]
+        back.append(tot.argmax(0))
+        best = tot.max(0)
+    ch = [int(best.argmax())]
+    for bk in reversed(back):
+        ch.append(int(bk[ch[-1]]))
+    ch = ch[::-1]
+    assert len(ch) == len(SPINE) and max(ch) < K
+    return dict(zip(SPINE, ch))
+
+
+def _limb_chains(anchor_pos, cand, unary, child, torso, sdf_at, prm, q):
+    """Every choice of one candidate per chain position, scored; the best ``limb_keep``.
+
+    Args:
+        anchor_pos: (3,) the joint the limb hangs from; cand: (n, C, 3) candidates per
+        chain position; unary: (n, C); child: joint index per position (for the prior).
+    Returns:
+        combos (M, n) candidate indices, scores (M,), best first.
+    """
+    n, C = unary.shape
+    combos = np.array(list(itertools.product(range(C), repeat=n)))   # (C^n, n)
+    tot = np.zeros(len(combos))
+    for i in range(n):
+        tot += unary[i][combos[:, i]]
+        if i == 0:
+            tot -= _pair_cost(anchor_pos[None], cand[0], child[0], torso, sdf_at, prm, q)[0][combos[:, 0]]
+        else:
+            c = _pair_cost(cand[i - 1], cand[i], child[i], torso, sdf_at, prm, q)
+            tot -= c[combos[:, i - 1], combos[:, i]]
+    order = np.argsort(-tot)[: prm.limb_keep]
+    return combos[order], tot[order]
+
+
+def _facing_cue(legs: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Which way the body faces, from two unlabelled leg chains, without knowing which is
+    left: knees bend forward (knee ahead of the hip-ankle line) and toes point forward.
+    On ground-truth skeletons of the training poses this agrees with the true facing in
+    ~97% (knees) and ~96% (toes) of poses.
+
+    Args:
+        legs: (2, 4, 3) UpLeg, Leg, Foot, ToeBase of both legs; up: (3,) unit torso axis.
+    Returns:
+        (3,) cue vector perpendicular to ``up`` (length = strength of the evidence).
+    """
+    knee = legs[:, 1] - 0.5 * (legs[:, 0] + legs[:, 2])
+    toe = legs[:, 3] - legs[:, 2]
+    v = (knee + toe).sum(0)
+    return v - np.dot(v, up) * up
+
+
+def structured_decode(logp: np.ndarray, mask: np.ndarray | None, sdf: np.ndarray, origin, voxel_size: float,
+                      resolution: int, prm: DecodeParams) -> np.ndarray:
+    """Heatmaps of one mesh -> one skeleton (heatmap index coordinates).
+
+    Limbs are found as unlabelled pairs first: a left heatmap and its right mirror
+    both vote for the candidates of either side (a small network's errors are ~80%
+    left/right swaps), two non-overlapping chains are chosen, and only then is one of
+    them called left: by the heatmaps' own labels plus the facing cue (:func:`_facing_cue`).
+
+    Args:
+        logp: (22, r, r, r) heatmap log-probabilities (r = resolution / 2).
+        mask: (r, r, r) bool occupied heatmap voxels, or None.
+        sdf: (R, R, R) input-grid SDF (world units); origin (3,), voxel_size: its GridSpec.
+        resolution: input-grid resolution R.
+    Returns:
+        (22, 3) float heatmap indices (sub-voxel refined).
+    """
+    from autorig.models.jointnet import heatmap_spec
+
+    hs = heatmap_spec(np.asarray(origin, dtype=np.float64), float(voxel_size), int(resolution))
+    pk, sc = heatmap_peaks(logp, mask, prm.k)
+    to_world = lambda g: np.asarray(hs.grid_to_world(g.reshape(-1, 3).astype(np.float64))).reshape(g.shape)
+    cand = to_world(pk)
+    sdf_at = _sdf_sampler(sdf, origin, voxel_size)
+    torso = float(np.linalg.norm(cand[_TORSO[1], 0] - cand[_TORSO[0], 0]))
+    q = float(hs.voxel_size)
+    out = np.zeros((NUM_JOINTS, 3), dtype=np.int64)
+    for j, c in _spine(cand, sc, torso, sdf_at, prm, q).items():
+        out[j] = pk[j, c]
+    up = to_world(out[_TORSO[1]][None].astype(np.float64))[0] - to_world(out[_TORSO[0]][None].astype(np.float64))[0]
+    up = up / max(np.linalg.norm(up), 1e-9)
+
+    pairs = {}
+    for part, anchor in (("Arm", JOINT_INDEX["Spine2"]), ("Leg", JOINT_INDEX["Hips"])):
+        left, right = LIMBS["Left" + part], LIMBS["Right" + part]
+        # both sides' peaks, each voxel once (a symmetric network gives the same peaks
+        # twice; duplicates would fill the best-chain list with copies of one limb)
+        C = 2 * prm.k
+        pool = np.zeros((len(left), C, 3), dtype=np.int64)
+        valid = np.zeros((len(left), C), dtype=bool)
+        for i, (jl, jr) in enumerate(zip(left, right)):
+            both = np.concatenate([pk[jl][sc[jl] > PAD], pk[jr][sc[jr] > PAD]])
+            u = np.unique(both, axis=0)
+            pool[i, : len(u)], valid[i, : len(u)] = u, True
+            pool[i, len(u):] = u[0]
+        lab_l = np.stack([logp[j][tuple(pool[i].T)] for i, j in enumerate(left)])  # (4, C)
+        lab_r = np.stack([logp[j][tuple(pool[i].T)] for i, j in enumerate(right)])
+        unary = np.where(valid, np.maximum(lab_l, lab_r), PAD)
+        pw = to_world(pool)
+        apos = to_world(out[anchor][None].astype(np.float64))[0]
+        combos, score = _limb_chains(apos, pw, unary, left, torso, sdf_at, prm, q)
+        pos = np.stack([pw[i][combos[:, i]] for i in range(len(left))], 1)         # (M, 4, 3)
+        dist = np.linalg.norm(pos[:, None, :, None] - pos[None, :, None, :], axis=-1)
+        clash = (dist < prm.overlap_voxels * q).sum((-1, -2))                      # (M, M)
+        tot = score[:, None] + score[None, :] - prm.w_overlap * clash
+        a, b = np.unravel_index(int(np.argmax(tot)), tot.shape)
+        rows = np.arange(len(left))
+        as_left = lab_l[rows, combos[a]].sum() + lab_r[rows, combos[b]].sum()     # A left, B right
+        as_right = lab_r[rows, combos[a]].sum() + lab_l[rows, combos[b]].sum()
+        pairs[part] = dict(left=left, right=right, A=pool[rows, combos[a]], B=pool[rows, combos[b]],
+                           pa=pos[a], pb=pos[b], net=as_left - as_right)
+    cue = _facing_cue(np.stack([pairs["Leg"]["pa"], pairs["Leg"]["pb"]]), up) / max(torso, 1e-9)
+    for part, lateral_at in (("Arm", 1), ("Leg", 0)):
+        p = pairs[part]
+        lateral = p["pa"][lateral_at] - p["pb"][lateral_at]      # from B to A
+        forward_if_a_left = np.cross(lateral / max(np.linalg.norm(lateral), 1e-9), up)
+        vote = p["net"] + prm.w_face * float(np.dot(forward_if_a_left, cue))
+        lo, ro = (p["A"], p["B"]) if vote >= 0 else (p["B"], p["A"])
+        out[list(p["left"])] = lo
+        out[list(p["right"])] = ro
+    return refine_peaks(logp, out)
+
+
+def decode_params(cfg: dict | None) -> DecodeParams:
+    """DecodeParams from a config's ``decode`` section (``prior`` holds the bone-length
+    statistics the trainer measured on its training split)."""
+    cfg = dict(cfg or {})
+    prior = cfg.pop("prior", None) or {}
+    return DecodeParams.from_dict({**cfg, **prior})
+
+
+def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | None = None) -> np.ndarray:
+    """JointNet's last-stack logits -> joints in the network frame, by the method the
+    network was trained for (``cfg['method']``): ``argmax`` (independent per heatmap,
+    :func:`autorig.models.jointnet.decode_heatmaps`) or ``skeleton`` (:func:`structured_decode`).
+
+    Args:
+        logits: (B, 22, r, r, r) tensor; sdf: (B, R, R, R) tensor (world units);
+        origin: (B, 3) array; voxel_size: (B,) array (input grid).
+    Returns:
+        (B, 22, 3) float64.
+    """
+    import torch
+    import torch.nn.functional as F
+
+    from autorig.models.jointnet import decode_heatmaps, heatmap_to_world, occupancy_mask
+
+    cfg = cfg or {}
+    origin = np.asarray(origin, dtype=np.float64).reshape(-1, 3)
+    vs = np.asarray(voxel_size, dtype=np.float64).reshape(-1)
+    mask = occupancy_mask(sdf, torch.as_tensor(vs, dtype=sdf.dtype, device=sdf.device),
+                          float(cfg.get("margin_voxels", 1.0)))
+    method = cfg.get("method", "argmax")
+    if method == "argmax":
+        idx = decode_heatmaps(logits, mask).cpu().numpy()
+    elif method == "skeleton":
+        prm = decode_params({k: v for k, v in cfg.items() if k not in ("method", "margin_voxels")})
+        logp = F.logsigmoid(logits.float()).cpu().numpy()
+        m, s = mask.cpu().numpy(), sdf.float().cpu().numpy()
+        idx = np.stack([structured_decode(logp[b], m[b], s[b], origin[b], vs[b], resolution, prm)
+                        for b in range(len(logp))])
+    else:
+        raise ValueError(f"unknown decode method {method!r} (argmax | skeleton)")
+    return heatmap_to_world(idx, origin, vs, resolution)

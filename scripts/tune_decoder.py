@@ -1,0 +1,104 @@
+#!/usr/bin/env python
+"""Choose JointNet's heatmap decoder on the validation split and store it in the checkpoint.
+
+    python scripts/tune_decoder.py --checkpoint runs/jointnet/best.pt --data datasets/cpu \
+        --out runs/jointnet/tuned.pt [--samples 64] [--split val]
+
+Runs the network once per validation pose, then scores every decoder setting in a small
+grid (per-heatmap argmax, and the skeleton decoder of autorig/models/joint_decode.py with
+a few weights for the bone-length prior and the facing cue) on the cached heatmaps,
+prints MPJPE (units of character height) per setting, and writes a copy of the
+checkpoint whose ``config.decode`` is the best one. Only the decoder's few numbers are
+chosen here; the network is untouched, and the test split is never read.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+GRID = {"w_len": (0.3, 1.0, 3.0), "w_face": (0.0, 3.0, 10.0, 30.0), "w_overlap": (5.0,), "k": (4,)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--data", required=True, help="dataset root (its validation split is read)")
+    ap.add_argument("--split", default="val")
+    ap.add_argument("--samples", type=int, default=64, help="poses, spread evenly over the split")
+    ap.add_argument("--out", required=True, help="where the tuned checkpoint is written")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from autorig.errors import AutorigError
+    from autorig.models import load_model
+    from autorig.models.joint_decode import decode_joints
+    from autorig.train.checkpoint import load_checkpoint, save_checkpoint
+    from autorig.train.datasets import JointNetDataset, list_shards
+
+    torch.set_num_threads(args.threads)
+    try:
+        state = load_checkpoint(args.checkpoint)
+        if state.get("net") != "jointnet":
+            raise AutorigError(f"{args.checkpoint} is not a JointNet checkpoint")
+        model = load_model(state)
+        base = dict(model.decode)
+        R = int(model.hparams["resolution"])
+        ds = JointNetDataset(list_shards(args.data, args.split), resolution=R,
+                             clip_voxels=float(model.hparams.get("clip_voxels", 8.0)))
+    except AutorigError as e:
+        print(f"tune_decoder: error: {e}", file=sys.stderr)
+        return 1
+    if "prior" not in base:
+        # checkpoints from before the skeleton decoder: measure the prior as the trainer would
+        from autorig.data.dataset import load_shard
+        from autorig.models.joint_decode import bone_length_prior
+
+        mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"]
+                                    for p in list_shards(args.data, "train")])
+        base["prior"] = {"log_ratio_mean": [round(float(x), 6) for x in mu],
+                         "log_ratio_std": [round(float(x), 6) for x in sd]}
+        print("no bone-length prior in the checkpoint: measured on the training split of --data")
+
+    # ------------------------------------------------------------------ heatmaps, once
+    cache = []
+    for i in np.linspace(0, len(ds) - 1, min(args.samples, len(ds))).astype(int):
+        b = ds[int(i)]
+        with torch.inference_mode():
+            logits = model(torch.from_numpy(b["input"])[None])[-1]
+        cache.append((logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
+                      np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"])))
+
+    def mpjpe(cfg: dict) -> float:
+        errs = [np.linalg.norm(decode_joints(lg, sdf, org, vs, R, cfg)[0] - gt, axis=-1).mean() / h
+                for lg, sdf, org, vs, gt, h in cache]
+        return float(np.mean(errs))
+
+    # ------------------------------------------------------------------ grid
+    sym = bool(state["config"].get("loss", {}).get("symmetric_pairs", False))
+    settings = [] if sym else [{**base, "method": "argmax"}]   # argmax cannot name a symmetric net's sides
+    for values in itertools.product(*GRID.values()):
+        settings.append({**base, "method": "skeleton", **dict(zip(GRID, values))})
+    results = []
+    for cfg in settings:
+        m = mpjpe(cfg)
+        results.append((m, cfg))
+        shown = {k: cfg[k] for k in ("method", *GRID) if cfg["method"] == "skeleton" or k == "method"}
+        print(f"{m:.4f}  {shown}", flush=True)
+    best_m, best_cfg = min(results, key=lambda r: r[0])
+    state["config"]["decode"] = best_cfg
+    state.setdefault("metrics", {})["val_mpjpe_tuned_decoder"] = best_m
+    path = save_checkpoint(args.out, state)
+    print(f"best {best_m:.4f} on {len(cache)} {args.split} poses -> {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

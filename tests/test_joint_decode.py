@@ -1,0 +1,186 @@
+"""Skeleton-aware heatmap decoding (autorig/models/joint_decode.py) on synthetic heatmaps."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from autorig.models.joint_decode import (PAD, DecodeParams, bone_length_prior, decode_joints, heatmap_peaks,
+                                         refine_peaks, structured_decode)
+from autorig.models.jointnet import gaussian_heatmaps, heatmap_spec, jointnet_loss, symmetrise_pairs
+from autorig.skeleton import FLIP_PERMUTATION, JOINT_INDEX, JOINT_NAMES, SYMMETRIC_PAIRS
+
+R = 64                      # input grid; heatmaps are 32^3
+ORIGIN = np.zeros(3)
+VS = 1.0 / R                # the grid spans the unit cube
+HS = heatmap_spec(ORIGIN, VS, R)
+
+# A standing figure facing +Z with its left side at +X (the bind-frame convention), arms
+# out, elbows and knees a little bent (knees forward), toes ahead of the ankles.
+_HALF = {
+    "Hips": (0.0, 0.45, 0.0), "Spine": (0.0, 0.52, 0.0), "Spine1": (0.0, 0.58, 0.0), "Spine2": (0.0, 0.64, 0.0),
+    "Neck": (0.0, 0.74, 0.0), "Head": (0.0, 0.82, 0.0),
+    "Shoulder": (0.04, 0.71, 0.0), "Arm": (0.10, 0.71, 0.0), "ForeArm": (0.22, 0.70, -0.03),
+    "Hand": (0.33, 0.70, 0.0), "UpLeg": (0.07, 0.43, 0.0), "Leg": (0.08, 0.25, 0.05),
+    "Foot": (0.08, 0.08, 0.0), "ToeBase": (0.08, 0.05, 0.08),
+}
+
+
+def figure(yaw: float = 0.0) -> np.ndarray:
+    """(22, 3) world joints of the test figure turned by ``yaw`` about the grid's vertical centre line."""
+    J = np.zeros((22, 3))
+    for j, n in enumerate(JOINT_NAMES):
+        if n.startswith("Left") or n.startswith("Right"):
+            side = 1.0 if n.startswith("Left") else -1.0
+            x, y, z = _HALF[n.replace("Left", "").replace("Right", "")]
+            J[j] = (side * x, y, z)
+        else:
+            J[j] = _HALF[n]
+    c, s = np.cos(yaw), np.sin(yaw)
+    Ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return J @ Ry.T + np.array([0.503, 0.0, 0.507])   # off the half-voxel grid: no tied peaks
+
+
+def heatmaps(joints: np.ndarray, symmetric: bool = False) -> np.ndarray:
+    """(22, 32, 32, 32) log-probabilities of Gaussians at the joints."""
+    hm = torch.from_numpy(np.asarray(HS.world_to_grid(joints), dtype=np.float32))[None]
+    g = gaussian_heatmaps(hm, R // 2, 1.6)
+    if symmetric:
+        g = symmetrise_pairs(g)
+    return np.log(np.clip(g[0].numpy(), 1e-6, 1.0)).astype(np.float64)
+
+
+def params(**kw) -> DecodeParams:
+    mu, sd = bone_length_prior(figure()[None])
+    return DecodeParams(log_ratio_mean=mu, log_ratio_std=sd, **kw)
+
+
+def decode(logp, prm=None) -> np.ndarray:
+    sdf = -np.ones((R, R, R), dtype=np.float32) * VS     # inside everywhere
+    idx = structured_decode(logp, None, sdf, ORIGIN, VS, R, prm or params())
+    return np.asarray(HS.grid_to_world(idx))
+
+
+def err_voxels(pred, gt) -> np.ndarray:
+    return np.linalg.norm(pred - gt, axis=-1) / HS.voxel_size
+
+
+def test_bone_length_prior_is_scale_free():
+    J = figure()
+    mu, sd = bone_length_prior(np.stack([J, 2.5 * J]))
+    mu1, _ = bone_length_prior(J[None])
+    np.testing.assert_allclose(mu, mu1, atol=1e-12)
+    np.testing.assert_allclose(sd[1:], 0.0, atol=1e-12)
+    torso = np.linalg.norm(J[JOINT_INDEX["Neck"]] - J[JOINT_INDEX["Hips"]])
+    hand = JOINT_INDEX["LeftHand"]
+    assert np.isclose(np.exp(mu[hand]), np.linalg.norm(J[hand] - J[JOINT_INDEX["LeftForeArm"]]) / torso)
+
+
+def test_peaks_are_sorted_local_maxima_and_padded():
+    J = figure()
+    logp = heatmaps(J, symmetric=True)
+    idx, score = heatmap_peaks(logp, None, 3)
+    assert idx.shape == (22, 3, 3) and score.shape == (22, 3)
+    assert np.all(np.diff(score, axis=1) <= 1e-6)
+    la, ra = JOINT_INDEX["LeftHand"], JOINT_INDEX["RightHand"]
+    # a symmetric hand heatmap has exactly its two peaks; the third slot is padding
+    g = np.asarray(HS.world_to_grid(J[[la, ra]]))
+    found = idx[la, :2].astype(float)
+    assert min(np.abs(found[0] - g[0]).max(), np.abs(found[0] - g[1]).max()) <= 0.5
+    assert score[la, 1] > -1.0 and score[la, 2] == PAD
+
+
+def test_refine_recovers_sub_voxel_position():
+    J = figure()
+    logp = heatmaps(J)
+    idx = np.round(np.asarray(HS.world_to_grid(J))).astype(np.int64)
+    got = refine_peaks(logp, idx)
+    # a sampled log-Gaussian is exactly a parabola: the refinement is exact within +-0.5
+    np.testing.assert_allclose(got, np.asarray(HS.world_to_grid(J)), atol=1e-6)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.floats(-np.pi, np.pi))
+def test_labelled_heatmaps_decode_to_the_joints(yaw):
+    J = figure(yaw)
+    assert err_voxels(decode(heatmaps(J)), J).max() < 0.05
+
+
+@settings(max_examples=16, deadline=None)
+@given(st.floats(-np.pi, np.pi))
+def test_symmetric_heatmaps_get_sides_from_the_facing_cue(yaw):
+    """Left and right channels identical (the network did not say which side): the
+    decoder must still name the sides right, from the knees and toes, at any facing."""
+    J = figure(yaw)
+    pred = decode(heatmaps(J, symmetric=True))
+    assert err_voxels(pred, J).max() < 0.05
+
+
+def test_without_the_facing_cue_symmetric_heatmaps_are_a_coin_toss():
+    """Contrast: with w_face = 0 the decoder's side choice cannot follow the figure,
+    so across facings it must get some of them mirrored."""
+    wrong = 0
+    for yaw in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+        J = figure(yaw)
+        pred = decode(heatmaps(J, symmetric=True), params(w_face=0.0))
+        wrong += int(err_voxels(pred, J).max() > 1.0)
+    assert wrong >= 2
+
+
+def test_argmax_on_symmetric_heatmaps_puts_both_sides_on_one_limb():
+    """Why the skeleton decoder exists: per-heatmap argmax gives one peak to both sides."""
+    J = figure(0.3)
+    logp = torch.from_numpy(heatmaps(J, symmetric=True)).float()[None]
+    sdf = -torch.ones((1, R, R, R)) * VS
+    got = decode_joints(logp, sdf, ORIGIN[None], np.array([VS]), R, {"method": "argmax"})[0]
+    for a, b in SYMMETRIC_PAIRS:
+        assert np.linalg.norm(got[a] - got[b]) < 1e-6
+    sk = decode_joints(logp, sdf, ORIGIN[None], np.array([VS]), R, {"method": "skeleton", **params().to_dict()})[0]
+    assert err_voxels(sk, J).max() < 0.05
+
+
+def test_decoder_prefers_a_plausible_limb_over_a_slightly_stronger_stray_peak():
+    """A hand heatmap that also fires, a little more strongly, near the hip: the length
+    prior must keep the hand at the end of the forearm."""
+    J = figure()
+    logp = heatmaps(J)
+    hand = JOINT_INDEX["LeftHand"]
+    stray = J[JOINT_INDEX["LeftUpLeg"]] + np.array([0.06, 0.0, 0.0])
+    bump = heatmaps(np.repeat(stray[None], 22, 0))[hand] + 0.3
+    logp[hand] = np.maximum(logp[hand], bump)
+    sdf = -torch.ones((1, R, R, R)) * VS
+    t = torch.from_numpy(logp).float()[None]
+    argmax = decode_joints(t, sdf, ORIGIN[None], np.array([VS]), R, {"method": "argmax"})[0]
+    assert err_voxels(argmax, J)[hand] > 3.0            # alone, the stray peak wins
+    assert err_voxels(decode(logp), J)[hand] < 0.05
+
+
+def test_symmetrise_pairs_is_mirror_invariant_and_idempotent():
+    g = torch.rand(2, 22, 4, 4, 4)
+    s = symmetrise_pairs(g)
+    flip = list(FLIP_PERMUTATION)
+    torch.testing.assert_close(s, s[:, flip])
+    torch.testing.assert_close(symmetrise_pairs(s), s)
+    torch.testing.assert_close(s[:, 0], g[:, 0])       # midline joints untouched
+    assert torch.all(s >= g)
+
+
+def test_loss_refuses_soft_argmax_with_symmetric_pairs():
+    out = [torch.zeros(1, 22, 4, 4, 4)]
+    with pytest.raises(ValueError):
+        jointnet_loss(out, torch.full((1, 22, 3), 1.5), 1.0, integral_weight=0.1, symmetric_pairs=True)
+
+
+def test_unknown_decode_method_is_refused():
+    logp = torch.zeros(1, 22, 32, 32, 32)
+    with pytest.raises(ValueError):
+        decode_joints(logp, torch.zeros(1, R, R, R), ORIGIN[None], np.array([VS]), R, {"method": "mean"})
+
+
+def test_decode_params_round_trip():
+    p = params(k=5, w_face=3.0)
+    q = DecodeParams.from_dict(p.to_dict())
+    assert q.k == 5 and q.w_face == 3.0
+    np.testing.assert_allclose(q.log_ratio_mean, p.log_ratio_mean)
