@@ -57,9 +57,16 @@ train:
   tensorboard: true
 profiles:
   cpu:
-    model: {resolution: 64, channels: 16, stacks: 2, depth: 2, sigma: 3.27, stem: strided}
-    train: {batch_size: 2, lr: 2.0e-3, epochs: 30}
+    # depth 4 reaches a 2^3 bottleneck (the whole body in one receptive field); the small net
+    # cannot tell left from right under random facing, so pairs are learnt unlabelled and
+    # the skeleton decoder names the sides (docs/DESIGN.md, "JointNet decoding")
+    model: {resolution: 64, channels: 16, stacks: 2, depth: 4, sigma: 3.27, stem: strided}
+    loss: {symmetric_pairs: true}
+    decode: {method: skeleton}
+    train: {batch_size: 2, lr: 2.0e-3, epochs: 3}
   paper:
     # Kim et al. 2021: 88^3 in, 44^3 heatmaps, 24 base channels, sigma 4.5 voxels at 88; Adam 3e-4, batch 4
     model: {resolution: 88, channels: 24, stacks: 2, depth: 3, sigma: 4.5, stem: full}
+    loss: {symmetric_pairs: false}
+    decode: {method: argmax}
     train: {batch_size: 4, lr: 3.0e-4, epochs: 100}

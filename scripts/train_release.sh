@@ -4,8 +4,7 @@
 #
 #   bash scripts/train_release.sh [DATA_DIR] [RUNS_DIR]
 #
-# Environment knobs (defaults are the shipped weights' settings; the shipped JointNet was stopped
-# at step 1,400 of its 4 epochs, see autorig/weights/README.md):
+# Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   LIMIT        characters of configs/data/cpu.yaml to build (default: all)
 #   JN_EPOCHS    JointNet epochs;  SK_EPOCHS SkinNet epochs;  RN_EPOCHS RotNet epochs
 #   THREADS      torch threads per trainer
@@ -23,13 +22,17 @@ resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
 
 # RotNet is cheap; JointNet and SkinNet share the two cores.
 python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$RUNS/rotnet") \
-  data.root="$DATA" out_dir="$RUNS/rotnet" threads="$THREADS" train.epochs="${RN_EPOCHS:-400}"
+  data.root="$DATA" out_dir="$RUNS/rotnet" threads="$THREADS" train.epochs="${RN_EPOCHS:-400}" augment.noise_std=0.04
 python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$RUNS/jointnet") \
-  data.root="$DATA" out_dir="$RUNS/jointnet" threads="$THREADS" train.epochs="${JN_EPOCHS:-4}" train.val_every_steps=200 &
+  data.root="$DATA" out_dir="$RUNS/jointnet" threads="$THREADS" train.epochs="${JN_EPOCHS:-3}" \
+  train.val_every_steps=1000 train.val_max_batches=40 &
 jn=$!
 python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$RUNS/skinnet") \
-  data.root="$DATA" out_dir="$RUNS/skinnet" threads="$THREADS" train.epochs="${SK_EPOCHS:-2}" train.val_every_steps=60
+  data.root="$DATA" out_dir="$RUNS/skinnet" threads="$THREADS" train.epochs="${SK_EPOCHS:-2}" train.val_every_steps=400
 wait "$jn"
 
-python scripts/export_weights.py --jointnet "$RUNS/jointnet/best.pt" --rotnet "$RUNS/rotnet/best.pt" \
+# the decoder's few weights are chosen on the validation split (never the test split)
+python scripts/tune_decoder.py --checkpoint "$RUNS/jointnet/best.pt" --data "$DATA" --samples 64 \
+  --out "$RUNS/jointnet/tuned.pt"
+python scripts/export_weights.py --jointnet "$RUNS/jointnet/tuned.pt" --rotnet "$RUNS/rotnet/best.pt" \
   --skinnet "$RUNS/skinnet/best.pt" --out autorig/weights
