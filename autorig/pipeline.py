@@ -987,7 +987,7 @@ class Models:
         import torch
 
         from autorig.models.joint_decode import decode_joints
-        from autorig.models.jointnet import sdf_to_input
+        from autorig.models.jointnet import sdf_to_input, tta_logits
 
         hp = self.jointnet.hparams
         vs = float(sdf.spec.voxel_size)
@@ -996,8 +996,9 @@ class Models:
             raise InputError(f"the SDF grid is {R}^3 but this JointNet was trained at {hp['resolution']}^3")
         vals = torch.as_tensor(np.asarray(sdf.values, dtype=np.float32), device=self.device)[None]
         x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
+        dec = getattr(self.jointnet, "decode", None) or {}
         with torch.inference_mode():
-            logits = self.jointnet(x)[-1]
+            logits = tta_logits(self.jointnet, x) if dec.get("tta") else self.jointnet(x)[-1]
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
         pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
                             getattr(self.jointnet, "decode", None))[0]

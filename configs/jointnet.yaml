@@ -32,6 +32,7 @@ loss:
   symmetric_pairs: false  # left/right channels learn both sides' Gaussians; decode.method must be skeleton
 decode:
   method: argmax        # argmax (per heatmap, as in the paper) | skeleton (autorig/models/joint_decode.py)
+  tta: false            # at inference, average the heatmaps of the 8 grid symmetries (8x JointNet cost)
   margin_voxels: 1.0    # peaks restricted to heatmap voxels with SDF <= this many input voxels
   k: 4                  # skeleton: local maxima kept per heatmap
   w_len: 1.0            # skeleton: bone-length prior weight (prior measured on the training split)

@@ -4,9 +4,10 @@
     python scripts/tune_decoder.py --checkpoint runs/jointnet/best.pt --data datasets/cpu \
         --out runs/jointnet/tuned.pt [--samples 64] [--split val]
 
-Runs the network once per validation pose, then scores every decoder setting in a small
-grid (per-heatmap argmax, and the skeleton decoder of autorig/models/joint_decode.py with
-a few weights for the bone-length prior and the facing cue) on the cached heatmaps,
+Runs the network once per validation pose (plain, and averaged over the 8 grid
+symmetries: ``decode.tta``), then scores every decoder setting in a small grid
+(per-heatmap argmax, and the skeleton decoder of autorig/models/joint_decode.py with a
+few weights for the bone-length prior and the facing cue) on the cached heatmaps,
 prints MPJPE (units of character height) per setting, and writes a copy of the
 checkpoint whose ``config.decode`` is the best one. Only the decoder's few numbers are
 chosen here; the network is untouched, and the test split is never read.
@@ -40,6 +41,7 @@ def main(argv=None) -> int:
     from autorig.errors import AutorigError
     from autorig.models import load_model
     from autorig.models.joint_decode import decode_joints
+    from autorig.models.jointnet import tta_logits
     from autorig.train.checkpoint import load_checkpoint, save_checkpoint
     from autorig.train.datasets import JointNetDataset, list_shards
 
@@ -71,26 +73,31 @@ def main(argv=None) -> int:
     cache = []
     for i in np.linspace(0, len(ds) - 1, min(args.samples, len(ds))).astype(int):
         b = ds[int(i)]
+        x = torch.from_numpy(b["input"])[None]
         with torch.inference_mode():
-            logits = model(torch.from_numpy(b["input"])[None])[-1]
+            logits = {False: model(x)[-1], True: tta_logits(model, x)}
         cache.append((logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
                       np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"])))
 
     def mpjpe(cfg: dict) -> float:
-        errs = [np.linalg.norm(decode_joints(lg, sdf, org, vs, R, cfg)[0] - gt, axis=-1).mean() / h
+        errs = [np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg)[0] - gt,
+                               axis=-1).mean() / h
                 for lg, sdf, org, vs, gt, h in cache]
         return float(np.mean(errs))
 
     # ------------------------------------------------------------------ grid
     sym = bool(state["config"].get("loss", {}).get("symmetric_pairs", False))
-    settings = [] if sym else [{**base, "method": "argmax"}]   # argmax cannot name a symmetric net's sides
-    for values in itertools.product(*GRID.values()):
-        settings.append({**base, "method": "skeleton", **dict(zip(GRID, values))})
+    settings = []
+    for tta in (False, True):
+        if not sym:   # argmax cannot name a symmetric net's sides
+            settings.append({**base, "method": "argmax", "tta": tta})
+        for values in itertools.product(*GRID.values()):
+            settings.append({**base, "method": "skeleton", "tta": tta, **dict(zip(GRID, values))})
     results = []
     for cfg in settings:
         m = mpjpe(cfg)
         results.append((m, cfg))
-        shown = {k: cfg[k] for k in ("method", *GRID) if cfg["method"] == "skeleton" or k == "method"}
+        shown = {k: cfg[k] for k in ("method", "tta", *GRID) if cfg["method"] == "skeleton" or k in ("method", "tta")}
         print(f"{m:.4f}  {shown}", flush=True)
     best_m, best_cfg = min(results, key=lambda r: r[0])
     state["config"]["decode"] = best_cfg

@@ -184,3 +184,25 @@ def test_decode_params_round_trip():
     q = DecodeParams.from_dict(p.to_dict())
     assert q.k == 5 and q.w_face == 3.0
     np.testing.assert_allclose(q.log_ratio_mean, p.log_ratio_mean)
+
+
+def test_tta_logits_are_exactly_equivariant_for_any_network():
+    """Averaging over the 8 grid symmetries makes any network's output equivariant: a turned
+    (or mirrored) input gives the turned (or mirrored, sides swapped) heatmaps."""
+    from autorig.models.jointnet import JointNet, _turn, tta_logits, yaw90_sample
+
+    torch.manual_seed(0)
+    net = JointNet(resolution=16, channels=4, stacks=1, depth=1, stem="strided").eval()
+    x = torch.randn(1, 1, 16, 16, 16)
+    base = tta_logits(net, x)
+    assert base.shape == (1, 22, 8, 8, 8)
+    # the turn helper is the augmentation's exact voxel permutation
+    s = x[0, 0].numpy()
+    np.testing.assert_array_equal(_turn(x[0, 0], 1).numpy(), yaw90_sample(s, np.zeros((22, 3)), 1)[0])
+    for k in (1, 2, 3):
+        torch.testing.assert_close(tta_logits(net, _turn(x, k)), _turn(base, k), atol=1e-5, rtol=1e-5)
+    flipped = tta_logits(net, torch.flip(x, dims=[-3]))
+    torch.testing.assert_close(flipped, torch.flip(base, dims=[-3])[:, list(FLIP_PERMUTATION)], atol=1e-5, rtol=1e-5)
+    with torch.no_grad():
+        plain = net(x)[-1]
+    assert (plain - base).abs().max() > 1e-3       # and it is not the plain output

@@ -379,3 +379,36 @@ def yaw90_sample(sdf: np.ndarray, joints_idx: np.ndarray, quarter_turns: int) ->
 def build_jointnet(cfg_model: dict) -> JointNet:
     keys = ("resolution", "channels", "stacks", "depth", "blocks", "norm", "sigma", "clip_voxels", "stem")
     return JointNet(**{k: cfg_model[k] for k in keys if k in cfg_model})
+
+
+def _turn(a: torch.Tensor, quarter_turns: int) -> torch.Tensor:
+    """Quarter turns about the grid's vertical axis of (..., X, Y, Z) tensors (as yaw90_sample)."""
+    for _ in range(int(quarter_turns) % 4):
+        a = torch.flip(a, dims=[-3]).transpose(-3, -1)
+    return a
+
+
+@torch.no_grad()
+def tta_logits(model: "JointNet", x: torch.Tensor) -> torch.Tensor:
+    """Last-stack logits averaged over the 8 exact grid symmetries the network was trained
+    with (4 quarter turns about the vertical x optional mirror), each mapped back to the
+    input's frame (a mirrored view's left/right channels swapped back).
+
+    Args:
+        x: (B, 1, R, R, R) network input.
+    Returns:
+        (B, 22, R/2, R/2, R/2).
+    """
+    flip = torch.as_tensor(FLIP_PERMUTATION, device=x.device)
+    acc = None
+    for mirror in (False, True):
+        xm = torch.flip(x, dims=[-3]) if mirror else x
+        views = torch.cat([_turn(xm, k) for k in range(4)])
+        out = model(views)[-1].float()
+        out = out.reshape(4, x.shape[0], *out.shape[1:])
+        for k in range(4):
+            o = _turn(out[k], 4 - k)
+            if mirror:
+                o = torch.flip(o, dims=[-3])[:, flip]
+            acc = o if acc is None else acc + o
+    return acc / 8.0
