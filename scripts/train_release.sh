@@ -32,7 +32,7 @@ python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$RUNS/sk
 wait "$jn"
 
 # the decoder's few weights are chosen on the validation split (never the test split)
-python scripts/tune_decoder.py --checkpoint "$RUNS/jointnet/best.pt" --data "$DATA" --samples 64 \
+python scripts/tune_decoder.py --checkpoint "$RUNS/jointnet/best.pt" "$RUNS/jointnet/last.pt" --data "$DATA" --samples 64 \
   --out "$RUNS/jointnet/tuned.pt"
 python scripts/export_weights.py --jointnet "$RUNS/jointnet/tuned.pt" --rotnet "$RUNS/rotnet/best.pt" \
   --skinnet "$RUNS/skinnet/best.pt" --out autorig/weights

@@ -1,15 +1,16 @@
 #!/usr/bin/env python
 """Choose JointNet's heatmap decoder on the validation split and store it in the checkpoint.
 
-    python scripts/tune_decoder.py --checkpoint runs/jointnet/best.pt --data datasets/cpu \
-        --out runs/jointnet/tuned.pt [--samples 64] [--split val]
+    python scripts/tune_decoder.py --checkpoint runs/jointnet/best.pt runs/jointnet/last.pt \
+        --data datasets/cpu --out runs/jointnet/tuned.pt [--samples 64] [--split val]
 
 Runs the network once per validation pose (plain, and averaged over the 8 grid
 symmetries: ``decode.tta``), then scores every decoder setting in a small grid
 (per-heatmap argmax, and the skeleton decoder of autorig/models/joint_decode.py with a
 few weights for the bone-length prior and the facing cue) on the cached heatmaps,
-prints MPJPE (units of character height) per setting, and writes a copy of the
-checkpoint whose ``config.decode`` is the best one. Only the decoder's few numbers are
+prints MPJPE (units of character height) per setting, and writes a copy of the best
+checkpoint whose ``config.decode`` is the best setting (the trainer's own best.pt was
+chosen with the untuned decoder, so its last.pt can be the better network). Only the decoder's few numbers are
 chosen here; the network is untouched, and the test split is never read.
 """
 from __future__ import annotations
@@ -23,12 +24,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-GRID = {"w_len": (0.3, 1.0, 3.0), "w_face": (0.0, 3.0, 10.0, 30.0), "w_overlap": (5.0,), "k": (4,)}
+GRID = {"w_len": (1.0, 3.0, 10.0), "w_face": (0.0, 3.0, 10.0, 30.0), "w_overlap": (5.0,), "k": (4,)}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--checkpoint", required=True, nargs="+",
+                    help="one or more JointNet checkpoints (e.g. best.pt last.pt): the best on the split is kept")
     ap.add_argument("--data", required=True, help="dataset root (its validation split is read)")
     ap.add_argument("--split", default="val")
     ap.add_argument("--samples", type=int, default=64, help="poses, spread evenly over the split")
@@ -46,64 +48,74 @@ def main(argv=None) -> int:
     from autorig.train.datasets import JointNetDataset, list_shards
 
     torch.set_num_threads(args.threads)
-    try:
-        state = load_checkpoint(args.checkpoint)
+
+    def tune(path: str):
+        """Best (val MPJPE, decode config, checkpoint state) for one checkpoint."""
+        state = load_checkpoint(path)
         if state.get("net") != "jointnet":
-            raise AutorigError(f"{args.checkpoint} is not a JointNet checkpoint")
+            raise AutorigError(f"{path} is not a JointNet checkpoint")
         model = load_model(state)
         base = dict(model.decode)
         R = int(model.hparams["resolution"])
         ds = JointNetDataset(list_shards(args.data, args.split), resolution=R,
                              clip_voxels=float(model.hparams.get("clip_voxels", 8.0)))
+        if "prior" not in base:
+            # checkpoints from before the skeleton decoder: measure the prior as the trainer would
+            from autorig.data.dataset import load_shard
+            from autorig.models.joint_decode import bone_length_prior
+
+            mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"]
+                                        for p in list_shards(args.data, "train")])
+            base["prior"] = {"log_ratio_mean": [round(float(x), 6) for x in mu],
+                             "log_ratio_std": [round(float(x), 6) for x in sd]}
+            print("no bone-length prior in the checkpoint: measured on the training split of --data")
+
+        # -------------------------------------------------------------- heatmaps, once
+        cache = []
+        for i in np.linspace(0, len(ds) - 1, min(args.samples, len(ds))).astype(int):
+            b = ds[int(i)]
+            x = torch.from_numpy(b["input"])[None]
+            with torch.inference_mode():
+                logits = {False: model(x)[-1], True: tta_logits(model, x)}
+            cache.append((logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
+                          np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"])))
+
+        def mpjpe(cfg: dict) -> float:
+            errs = [np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg)[0] - gt,
+                                   axis=-1).mean() / h
+                    for lg, sdf, org, vs, gt, h in cache]
+            return float(np.mean(errs))
+
+        # -------------------------------------------------------------- grid
+        sym = bool(state["config"].get("loss", {}).get("symmetric_pairs", False))
+        settings = []
+        for tta in (False, True):
+            if not sym:   # argmax cannot name a symmetric net's sides
+                settings.append({**base, "method": "argmax", "tta": tta})
+            for values in itertools.product(*GRID.values()):
+                settings.append({**base, "method": "skeleton", "tta": tta, **dict(zip(GRID, values))})
+        results = []
+        for cfg in settings:
+            m = mpjpe(cfg)
+            results.append((m, cfg))
+            shown = {k: cfg[k] for k in ("method", "tta", *GRID) if cfg["method"] == "skeleton" or k in ("method", "tta")}
+            print(f"{path}: {m:.4f}  {shown}", flush=True)
+        m, cfg = min(results, key=lambda r: r[0])
+        return m, cfg, state, len(cache)
+
+    try:
+        tuned = [(path, *tune(path)) for path in args.checkpoint]
     except AutorigError as e:
         print(f"tune_decoder: error: {e}", file=sys.stderr)
         return 1
-    if "prior" not in base:
-        # checkpoints from before the skeleton decoder: measure the prior as the trainer would
-        from autorig.data.dataset import load_shard
-        from autorig.models.joint_decode import bone_length_prior
-
-        mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"]
-                                    for p in list_shards(args.data, "train")])
-        base["prior"] = {"log_ratio_mean": [round(float(x), 6) for x in mu],
-                         "log_ratio_std": [round(float(x), 6) for x in sd]}
-        print("no bone-length prior in the checkpoint: measured on the training split of --data")
-
-    # ------------------------------------------------------------------ heatmaps, once
-    cache = []
-    for i in np.linspace(0, len(ds) - 1, min(args.samples, len(ds))).astype(int):
-        b = ds[int(i)]
-        x = torch.from_numpy(b["input"])[None]
-        with torch.inference_mode():
-            logits = {False: model(x)[-1], True: tta_logits(model, x)}
-        cache.append((logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
-                      np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"])))
-
-    def mpjpe(cfg: dict) -> float:
-        errs = [np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg)[0] - gt,
-                               axis=-1).mean() / h
-                for lg, sdf, org, vs, gt, h in cache]
-        return float(np.mean(errs))
-
-    # ------------------------------------------------------------------ grid
-    sym = bool(state["config"].get("loss", {}).get("symmetric_pairs", False))
-    settings = []
-    for tta in (False, True):
-        if not sym:   # argmax cannot name a symmetric net's sides
-            settings.append({**base, "method": "argmax", "tta": tta})
-        for values in itertools.product(*GRID.values()):
-            settings.append({**base, "method": "skeleton", "tta": tta, **dict(zip(GRID, values))})
-    results = []
-    for cfg in settings:
-        m = mpjpe(cfg)
-        results.append((m, cfg))
-        shown = {k: cfg[k] for k in ("method", "tta", *GRID) if cfg["method"] == "skeleton" or k in ("method", "tta")}
-        print(f"{m:.4f}  {shown}", flush=True)
-    best_m, best_cfg = min(results, key=lambda r: r[0])
+    path, best_m, best_cfg, state, n = min(tuned, key=lambda t: t[1])
+    for p, m, *_ in tuned:
+        print(f"{p}: best {m:.4f}")
     state["config"]["decode"] = best_cfg
     state.setdefault("metrics", {})["val_mpjpe_tuned_decoder"] = best_m
-    path = save_checkpoint(args.out, state)
-    print(f"best {best_m:.4f} on {len(cache)} {args.split} poses -> {path}")
+    state["tuned_from"] = str(path)
+    out = save_checkpoint(args.out, state)
+    print(f"chose {path}: {best_m:.4f} on {n} {args.split} poses -> {out}")
     return 0
 
 

@@ -3,8 +3,9 @@
 The character is the first test-split anny body of ``configs/data/cpu.yaml`` (the data the
 weights trained on, so it is held out by the builder's character split), posed with the
 config's own held-out poses. The bound comes from the measured figure in
-``autorig/weights/README.md``: broken or untrained weights land far above it (random
-initialisation scores about 0.3 character heights).
+``autorig/weights/README.md`` (0.023 on these 4 poses): broken or untrained weights land
+far above it (random initialisation scores about 0.3 character heights; the previous
+release, with per-heatmap argmax, about 0.11 on the test split).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import pytest
 from conftest import REPO_ROOT
 
 #: Measured mean MPJPE of the shipped weights on this character's poses (model card), with margin.
-MPJPE_BOUND = 0.20
+MPJPE_BOUND = 0.06
 
 
 @pytest.fixture(scope="module")
