@@ -36,7 +36,6 @@ decode:
   margin_voxels: 1.0    # peaks restricted to heatmap voxels with SDF <= this many input voxels
   k: 4                  # skeleton: local maxima kept per heatmap
   w_len: 1.0            # skeleton: bone-length prior weight (prior measured on the training split)
-  w_out: 0.0            # skeleton: weight of bone segments leaving the mesh (voxels outside)
   w_overlap: 5.0        # skeleton: penalty per shared peak between a left and a right limb
   w_face: 10.0          # skeleton: weight of the knee/toe facing cue when naming left and right
 train:

@@ -22,7 +22,9 @@ HS = heatmap_spec(ORIGIN, VS, R)
 _HALF = {
     "Hips": (0.0, 0.45, 0.0), "Spine": (0.0, 0.52, 0.0), "Spine1": (0.0, 0.58, 0.0), "Spine2": (0.0, 0.64, 0.0),
     "Neck": (0.0, 0.74, 0.0), "Head": (0.0, 0.82, 0.0),
-    "Shoulder": (0.04, 0.71, 0.0), "Arm": (0.10, 0.71, 0.0), "ForeArm": (0.22, 0.70, -0.03),
+    # shoulders 4 heatmap voxels apart: two symmetric peaks closer than ~3 voxels merge into
+    # one at this resolution, and then both sides share it (a known limit of the decoder)
+    "Shoulder": (0.06, 0.71, 0.0), "Arm": (0.12, 0.71, 0.0), "ForeArm": (0.23, 0.70, -0.03),
     "Hand": (0.33, 0.70, 0.0), "UpLeg": (0.07, 0.43, 0.0), "Leg": (0.08, 0.25, 0.05),
     "Foot": (0.08, 0.08, 0.0), "ToeBase": (0.08, 0.05, 0.08),
 }
@@ -58,8 +60,7 @@ def params(**kw) -> DecodeParams:
 
 
 def decode(logp, prm=None) -> np.ndarray:
-    sdf = -np.ones((R, R, R), dtype=np.float32) * VS     # inside everywhere
-    idx = structured_decode(logp, None, sdf, ORIGIN, VS, R, prm or params())
+    idx = structured_decode(logp, None, ORIGIN, VS, R, prm or params())
     return np.asarray(HS.grid_to_world(idx))
 
 

@@ -12,18 +12,22 @@ per joint so that the skeleton as a whole is plausible (a pictorial-structures
 choice over the kinematic tree):
 
 - unary: the heatmap's log-probability at the peak;
-- every bone (parent peak -> child peak) must run *inside* the mesh: the SDF sampled
-  along the segment is penalised where it is positive (a bone from the left elbow to
-  a peak on the right hand crosses air);
-- every bone length is compared, in log space, with the training characters' bone
-  length relative to the torso (Hips -> Neck), whose joints the heatmaps find well;
-- a left chain and its right mirror may not claim the same peaks.
+- every bone length is compared with the training characters' bone length relative
+  to the torso (Hips -> Neck, whose joints the heatmaps find well), with a tolerance
+  of the prior's spread plus one heatmap voxel;
+- limbs are chosen as unlabelled pairs from the pooled peaks of a left heatmap and its
+  right mirror, and the two limbs of a pair may not claim the same peaks;
+- only then is one limb of each pair called left: by the heatmaps' own labels plus the
+  facing given by the knees and toes (:func:`_facing_cue`).
 
-The spine (Hips .. Head) is chosen by dynamic programming along the chain; each of
-the four limbs (4 joints, k^4 combinations) is scored exhaustively given the spine,
-and the left/right limb pairs are then chosen jointly among their best few
-combinations. Everything is a pure function of arrays; the priors and weights are
-plain numbers that travel inside the JointNet checkpoint (``decode`` entry).
+(A term for bones leaving the mesh, from the SDF along each segment, was tried and
+made validation MPJPE worse: 0.065 vs 0.063 with the first release's network.)
+
+The spine (Hips .. Head) is chosen by dynamic programming along the chain; each limb
+(4 joints, (2k)^4 combinations) is scored exhaustively given the spine, and the limb
+pairs are then chosen jointly among their best few combinations. Everything is a pure
+function of arrays; the priors and weights are plain numbers that travel inside the
+JointNet checkpoint (``config.decode``).
 """
 from __future__ import annotations
 
@@ -55,12 +59,10 @@ class DecodeParams:
     """
     k: int = 4
     w_len: float = 1.0
-    w_out: float = 0.0
     w_overlap: float = 5.0
     w_face: float = 10.0
     overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
     limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
-    samples: int = 8                 # SDF samples along a bone
     std_floor: float = 0.12
     log_ratio_mean: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS))
     log_ratio_std: np.ndarray = field(default_factory=lambda: np.ones(NUM_JOINTS))
@@ -158,22 +160,7 @@ def refine_peaks(logp: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return out
 
 
-def _sdf_sampler(sdf: np.ndarray, origin, voxel_size: float):
-    """World points (..., 3) -> SDF in voxels (trilinear; outside the grid = far outside)."""
-    from scipy.ndimage import map_coordinates
-
-    sdf_vox = np.asarray(sdf, dtype=np.float32) / float(voxel_size)
-    origin = np.asarray(origin, dtype=np.float64)
-
-    def at(p):
-        g = (np.asarray(p, dtype=np.float64) - origin) / float(voxel_size) - 0.5
-        shp = g.shape[:-1]
-        v = map_coordinates(sdf_vox, g.reshape(-1, 3).T, order=1, mode="constant", cval=8.0)
-        return v.reshape(shp)
-    return at
-
-
-def _pair_cost(P: np.ndarray, C: np.ndarray, child: int, torso: float, sdf_at, prm: DecodeParams,
+def _pair_cost(P: np.ndarray, C: np.ndarray, child: int, torso: float, prm: DecodeParams,
                quantum: float) -> np.ndarray:
     """Bone cost between every parent candidate and every child candidate.
 
@@ -186,26 +173,23 @@ def _pair_cost(P: np.ndarray, C: np.ndarray, child: int, torso: float, sdf_at, p
     Args:
         P: (Kp, 3), C: (Kc, 3) world positions; quantum: heatmap voxel size.
     Returns:
-        (Kp, Kc) cost (>= 0): length prior + outside-the-mesh penalty.
+        (Kp, Kc) cost (>= 0) of the bone length.
     """
     d = C[None] - P[:, None]                               # (Kp, Kc, 3)
     L = np.linalg.norm(d, axis=-1)
     expect = max(torso, 1e-6) * float(np.exp(prm.log_ratio_mean[child]))
     width = max(float(prm.log_ratio_std[child]), prm.std_floor) * expect + quantum
     z = (L - expect) / width
-    t = (np.arange(prm.samples) + 0.5) / prm.samples
-    pts = P[:, None, None] + t[None, None, :, None] * d[:, :, None]   # (Kp, Kc, S, 3)
-    out = np.maximum(sdf_at(pts), 0.0).mean(-1)            # voxels outside, on average
-    return prm.w_len * 0.5 * z * z + prm.w_out * out
+    return prm.w_len * 0.5 * z * z
 
 
-def _spine(cand, score, torso, sdf_at, prm, q):
+def _spine(cand, score, torso, prm, q):
     """Viterbi along Hips -> Head. Returns the chosen candidate per spine joint."""
     K = cand.shape[1]
     best = score[SPINE[0]].copy()
     back = []
     for a, b in zip(SPINE[:-1], SPINE[1:]):
-        tot = best[:, None] - _pair_cost(cand[a], cand[b], b, torso, sdf_at, prm, q) + score[b][None]
+        tot = best[:, None] - _pair_cost(cand[a], cand[b], b, torso, prm, q) + score[b][None]
         back.append(tot.argmax(0))
         best = tot.max(0)
     ch = [int(best.argmax())]
@@ -216,7 +200,7 @@ def _spine(cand, score, torso, sdf_at, prm, q):
     return dict(zip(SPINE, ch))
 
 
-def _limb_chains(anchor_pos, cand, unary, child, torso, sdf_at, prm, q):
+def _limb_chains(anchor_pos, cand, unary, child, torso, prm, q):
     """Every choice of one candidate per chain position, scored; the best ``limb_keep``.
 
     Args:
@@ -231,9 +215,9 @@ def _limb_chains(anchor_pos, cand, unary, child, torso, sdf_at, prm, q):
     for i in range(n):
         tot += unary[i][combos[:, i]]
         if i == 0:
-            tot -= _pair_cost(anchor_pos[None], cand[0], child[0], torso, sdf_at, prm, q)[0][combos[:, 0]]
+            tot -= _pair_cost(anchor_pos[None], cand[0], child[0], torso, prm, q)[0][combos[:, 0]]
         else:
-            c = _pair_cost(cand[i - 1], cand[i], child[i], torso, sdf_at, prm, q)
+            c = _pair_cost(cand[i - 1], cand[i], child[i], torso, prm, q)
             tot -= c[combos[:, i - 1], combos[:, i]]
     order = np.argsort(-tot)[: prm.limb_keep]
     return combos[order], tot[order]
@@ -256,7 +240,7 @@ def _facing_cue(legs: np.ndarray, up: np.ndarray) -> np.ndarray:
     return v - np.dot(v, up) * up
 
 
-def structured_decode(logp: np.ndarray, mask: np.ndarray | None, sdf: np.ndarray, origin, voxel_size: float,
+def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_size: float,
                       resolution: int, prm: DecodeParams) -> np.ndarray:
     """Heatmaps of one mesh -> one skeleton (heatmap index coordinates).
 
@@ -268,7 +252,7 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, sdf: np.ndarray
     Args:
         logp: (22, r, r, r) heatmap log-probabilities (r = resolution / 2).
         mask: (r, r, r) bool occupied heatmap voxels, or None.
-        sdf: (R, R, R) input-grid SDF (world units); origin (3,), voxel_size: its GridSpec.
+        origin (3,), voxel_size: the input grid's GridSpec.
         resolution: input-grid resolution R.
     Returns:
         (22, 3) float heatmap indices (sub-voxel refined).
@@ -279,11 +263,10 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, sdf: np.ndarray
     pk, sc = heatmap_peaks(logp, mask, prm.k)
     to_world = lambda g: np.asarray(hs.grid_to_world(g.reshape(-1, 3).astype(np.float64))).reshape(g.shape)
     cand = to_world(pk)
-    sdf_at = _sdf_sampler(sdf, origin, voxel_size)
     torso = float(np.linalg.norm(cand[_TORSO[1], 0] - cand[_TORSO[0], 0]))
     q = float(hs.voxel_size)
     out = np.zeros((NUM_JOINTS, 3), dtype=np.int64)
-    for j, c in _spine(cand, sc, torso, sdf_at, prm, q).items():
+    for j, c in _spine(cand, sc, torso, prm, q).items():
         out[j] = pk[j, c]
     up = to_world(out[_TORSO[1]][None].astype(np.float64))[0] - to_world(out[_TORSO[0]][None].astype(np.float64))[0]
     up = up / max(np.linalg.norm(up), 1e-9)
@@ -306,7 +289,7 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, sdf: np.ndarray
         unary = np.where(valid, np.maximum(lab_l, lab_r), PAD)
         pw = to_world(pool)
         apos = to_world(out[anchor][None].astype(np.float64))[0]
-        combos, score = _limb_chains(apos, pw, unary, left, torso, sdf_at, prm, q)
+        combos, score = _limb_chains(apos, pw, unary, left, torso, prm, q)
         pos = np.stack([pw[i][combos[:, i]] for i in range(len(left))], 1)         # (M, 4, 3)
         dist = np.linalg.norm(pos[:, None, :, None] - pos[None, :, None, :], axis=-1)
         clash = (dist < prm.overlap_voxels * q).sum((-1, -2))                      # (M, M)
@@ -364,8 +347,8 @@ def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | 
     elif method == "skeleton":
         prm = decode_params({k: v for k, v in cfg.items() if k not in ("method", "margin_voxels")})
         logp = F.logsigmoid(logits.float()).cpu().numpy()
-        m, s = mask.cpu().numpy(), sdf.float().cpu().numpy()
-        idx = np.stack([structured_decode(logp[b], m[b], s[b], origin[b], vs[b], resolution, prm)
+        m = mask.cpu().numpy()
+        idx = np.stack([structured_decode(logp[b], m[b], origin[b], vs[b], resolution, prm)
                         for b in range(len(logp))])
     else:
         raise ValueError(f"unknown decode method {method!r} (argmax | skeleton)")
