@@ -996,12 +996,12 @@ class Models:
             raise InputError(f"the SDF grid is {R}^3 but this JointNet was trained at {hp['resolution']}^3")
         vals = torch.as_tensor(np.asarray(sdf.values, dtype=np.float32), device=self.device)[None]
         x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
-        dec = getattr(self.jointnet, "decode", None) or {}
+        dec = getattr(self.jointnet, "decode", None) or {}   # how this network's heatmaps are read
         with torch.inference_mode():
             logits = tta_logits(self.jointnet, x) if dec.get("tta") else self.jointnet(x)[-1]
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
         pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
-                            getattr(self.jointnet, "decode", None))[0]
+                            dec)[0]
         return pos, conf.cpu().numpy()
 
     def predict_rotations(self, joints: np.ndarray, **_) -> np.ndarray:
