@@ -21,9 +21,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from autorig.data.dataset import load_shard  # noqa: E402
 from autorig.errors import InputError  # noqa: E402
-from autorig.models.joint_decode import bone_length_prior, decode_joints  # noqa: E402
+from autorig.models.joint_decode import decode_joints, prior_from_shards  # noqa: E402
 from autorig.models.jointnet import build_jointnet, jointnet_loss  # noqa: E402
 from autorig.skeleton import JOINT_NAMES, NUM_JOINTS  # noqa: E402
 from autorig.train import common  # noqa: E402
@@ -52,12 +51,12 @@ def validate(model, loader, rt, cfg) -> dict:
     sums.update(count=0.0, loss_sum=0.0)
     sigma = float(cfg["model"]["sigma"]) / 2.0
     max_batches = cfg["train"].get("val_max_batches")
+    sym = bool(cfg["loss"].get("symmetric_pairs", False))
     for i, batch in enumerate(loader):
         if max_batches is not None and i >= int(max_batches):
             break
         b = to_dev(batch, rt.device)
         outs = model(b["input"])
-        sym = bool(cfg["loss"].get("symmetric_pairs", False))
         sums["loss_sum"] += float(jointnet_loss(outs, b["joints_hm"], sigma, symmetric_pairs=sym).bce) * len(b["input"])
         pred = predict_joints(outs[-1], b, R, cfg["decode"])
         err = np.linalg.norm(pred - batch["joints"].numpy(), axis=-1) / batch["height"].numpy()[:, None]
@@ -90,9 +89,7 @@ def main(argv=None) -> int:
         raise InputError("loss.symmetric_pairs needs decode.method=skeleton (argmax cannot name the sides)")
     # The skeleton decoder's bone-length prior is a statistic of the training characters;
     # it goes into the saved config, so every checkpoint decodes the way it was validated.
-    mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"] for p in train_shards])
-    cfg["decode"]["prior"] = {"log_ratio_mean": [round(float(x), 6) for x in mu],
-                              "log_ratio_std": [round(float(x), 6) for x in sd]}
+    cfg["decode"]["prior"] = prior_from_shards(train_shards)
     train_ds = JointNetDataset(train_shards, augment=ac["enabled"], flip_prob=ac["flip_prob"], yaw90=ac["yaw90"], **kw)
     val_ds = JointNetDataset(val_shards, augment=False, **kw)
     bs = int(tc["batch_size"])

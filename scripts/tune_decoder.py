@@ -10,8 +10,9 @@ symmetries: ``decode.tta``), then scores every decoder setting in a small grid
 few weights for the bone-length prior and the facing cue) on the cached heatmaps,
 prints MPJPE (units of character height) per setting, and writes a copy of the best
 checkpoint whose ``config.decode`` is the best setting (the trainer's own best.pt was
-chosen with the untuned decoder, so its last.pt can be the better network). Only the decoder's few numbers are
-chosen here; the network is untouched, and the test split is never read.
+chosen with the untuned decoder, so its last.pt can be the better network). Only the
+decoder's few numbers are chosen here; the network is untouched, and the test split is
+never read.
 """
 from __future__ import annotations
 
@@ -42,7 +43,7 @@ def main(argv=None) -> int:
 
     from autorig.errors import AutorigError
     from autorig.models import load_model
-    from autorig.models.joint_decode import decode_joints
+    from autorig.models.joint_decode import decode_joints, prior_from_shards
     from autorig.models.jointnet import tta_logits
     from autorig.train.checkpoint import load_checkpoint, save_checkpoint
     from autorig.train.datasets import JointNetDataset, list_shards
@@ -61,13 +62,7 @@ def main(argv=None) -> int:
                              clip_voxels=float(model.hparams.get("clip_voxels", 8.0)))
         if "prior" not in base:
             # checkpoints from before the skeleton decoder: measure the prior as the trainer would
-            from autorig.data.dataset import load_shard
-            from autorig.models.joint_decode import bone_length_prior
-
-            mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"]
-                                        for p in list_shards(args.data, "train")])
-            base["prior"] = {"log_ratio_mean": [round(float(x), 6) for x in mu],
-                             "log_ratio_std": [round(float(x), 6) for x in sd]}
+            base["prior"] = prior_from_shards(list_shards(args.data, "train"))
             print("no bone-length prior in the checkpoint: measured on the training split of --data")
 
         # -------------------------------------------------------------- heatmaps, once

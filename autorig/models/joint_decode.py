@@ -100,6 +100,19 @@ def bone_length_prior(rest_joints) -> tuple[np.ndarray, np.ndarray]:
     return mean, std
 
 
+def prior_from_shards(shards) -> dict:
+    """The bone-length prior of a dataset split, as stored in a config's ``decode.prior``.
+
+    Args:
+        shards: dataset shard paths (each holds its character's ``rest_joints``).
+    """
+    from autorig.data.dataset import load_shard
+
+    mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"] for p in shards])
+    return {"log_ratio_mean": [round(float(x), 6) for x in mu],
+            "log_ratio_std": [round(float(x), 6) for x in sd]}
+
+
 def heatmap_peaks(logp: np.ndarray, mask: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``k`` highest local maxima (3^3 neighbourhood, not flat) of each heatmap.
 
