@@ -1,0 +1,83 @@
+"""scripts/predict_joints.py: JointNet's predictions per shard, in the frame RotNet's dataset reads.
+
+Runs the shipped JointNet (its stored decoder, TTA off for speed) on small synthetic shards.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _synthetic_shards import make_dataset  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+CKPT = REPO / "autorig" / "weights" / "jointnet.pt"
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, str(REPO / "scripts" / "predict_joints.py"), *map(str, args)],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def synth(tmp_path_factory):
+    return make_dataset(tmp_path_factory.mktemp("pred"), n_train=2, n_val=1, poses=2, resolution=64)
+
+
+def test_predictions_match_direct_decode_and_resume(synth, tmp_path):
+    import torch
+
+    from autorig.models import load_model
+    from autorig.models.joint_decode import decode_joints
+    from autorig.train.checkpoint import load_checkpoint
+    from autorig.train.datasets import JointNetDataset, RotNetDataset, list_shards
+
+    out = tmp_path / "pred.npz"
+    r = _run("--checkpoint", CKPT, "--data", synth, "--split", "train", "--out", out, "--no-tta")
+    assert r.returncode == 0, r.stderr[-2000:]
+    with np.load(out, allow_pickle=False) as z:
+        pred = {k: z[k] for k in z.files}
+    shards = list_shards(synth, "train")
+    assert len(pred) == len(shards)
+
+    # The same numbers as decoding the first pose by hand with the checkpoint's decoder.
+    model = load_model(load_checkpoint(CKPT))
+    R = int(model.hparams["resolution"])
+    ds = JointNetDataset(shards[:1], resolution=R, clip_voxels=float(model.hparams.get("clip_voxels", 8.0)))
+    b = ds[0]
+    with torch.inference_mode():
+        lg = model(torch.from_numpy(b["input"])[None])[-1]
+    j = decode_joints(lg, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
+                      np.array([float(b["voxel_size"])]), R, dict(model.decode))[0]
+    np.testing.assert_allclose(pred[ds.characters[0]][0], j, atol=1e-5)
+    assert pred[ds.characters[0]].shape == (2, 22, 3)
+
+    # RotNet's dataset reads the file and uses it in place of noise when drawn.
+    rd = RotNetDataset(shards, augment=True, predictions=out, prediction_prob=1.0, flip_prob=0.0, yaw=False)
+    assert all(p is not None for p in rd.pred)
+
+    # Resume: a deleted npz and one deleted part are rebuilt; the untouched part is reused as is.
+    parts = out.with_name(out.name + ".parts")
+    files = sorted(parts.glob("*.npy"))
+    assert len(files) == len(shards)
+    kept_mtime = files[0].stat().st_mtime_ns
+    files[1].unlink()
+    out.unlink()
+    r = _run("--checkpoint", CKPT, "--data", synth, "--split", "train", "--out", out, "--no-tta")
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert files[0].stat().st_mtime_ns == kept_mtime and files[1].exists()
+    with np.load(out, allow_pickle=False) as z:
+        for k in z.files:
+            np.testing.assert_array_equal(z[k], pred[k])
+
+
+def test_bad_checkpoint_is_one_line(synth, tmp_path):
+    bad = REPO / "autorig" / "weights" / "rotnet.pt"
+    r = _run("--checkpoint", bad, "--data", synth, "--out", tmp_path / "x.npz")
+    assert r.returncode == 1
+    assert r.stderr.strip().count("\n") == 0 and "not a JointNet checkpoint" in r.stderr
+    assert not (tmp_path / "x.npz").exists()
