@@ -278,9 +278,9 @@ def _walk_clip() -> Path | None:
     p = ASSIMP_BVH / "01_01.bvh"
     if p.is_file():
         return p
-    cmu = SHARED / "motion" / "cmu"
-    clips = sorted(cmu.glob("salsa_*.bvh")) or sorted(cmu.glob("*.bvh")) if cmu.is_dir() else []
-    return clips[0] if clips else None
+    # CMU subject 7 trial 1 is a plain walk (a salsa has leg lifts that break the knee checks)
+    p = SHARED / "motion" / "cmu_daz_Przestr" / "07_01.bvh"
+    return p if p.is_file() else None
 
 
 def test_retargeted_cmu_walk_keeps_legs_the_right_way_up():

@@ -15,8 +15,14 @@ optionally a small tilt) onto the root of every sample.
   swing-twist limits (:data:`JOINT_LIMITS`), covering standing, walking and
   reaching as well as crouch, kneel, sitting, lying, arms overhead, crossed limbs
   and a twisted or bent spine. The mix is :data:`DEFAULT_MIX`.
+* :class:`RestPoseSource` -- rest-like poses (exact T, A-pose at 30-50 degrees, arms
+  down, arms forward) with small jitter: the bind poses users' characters come in.
+* Each clip's frame 0 (:meth:`BvhPoseSource.first_frame_rotations`), the calibration
+  T-pose of most mocap files, kept apart from key-frame selection so the builder can
+  draw it as its own kind (``tpose_frames``).
 * :func:`split_of` -- a deterministic hash split by clip id, so a test clip
-  never appears in training; random poses are clips ``random:<k>``.
+  never appears in training; random poses are clips ``random:<k>``, rest-like ones
+  ``rest:<kind>:<k>``.
 
 The joint-limit parametrisation
 -------------------------------
@@ -69,6 +75,9 @@ __all__ = [
     "MAX_JOINT_ANGLE_DEG",
     "BvhPoseSource",
     "RandomPoseSource",
+    "RestPoseSource",
+    "REST_KINDS",
+    "upper_arm_angles",
     "JOINT_LIMITS",
     "TEMPLATES",
     "DEFAULT_MIX",
@@ -350,9 +359,14 @@ class BvhPoseSource:
         drop_implausible: drop frames failing :func:`plausible_frames` (mocap glitches) before
             key-frame selection; counts per clip in :attr:`dropped`.
 
-    Clip ids are ``bvh:<parent folder name>/<file stem>``. Files that cannot be read or
-    matched (no Hips, not a biped), and clips with no plausible frame, are skipped and
-    listed in :attr:`skipped`.
+    Clip ids are ``bvh:<parent folder name>/<file stem>`` (a root listing several convention
+    folders, e.g. the whole motion folder, gives ``bvh:cmu/salsa_01``,
+    ``bvh:cmu_iclone_DragonForged/001_01``, ...; a clash adds the grandparent). They do not
+    depend on which root listed the file, so splits stay put when roots change. Files whose
+    rest pose is no standing body (bone-local offsets, as Reallusion's CC_Base exports) are
+    rebased onto their frame 0 (:func:`autorig.data.retarget.upright_rest_motion`). Files
+    that cannot be read or matched (no Hips, not a biped), and clips with no plausible frame,
+    are skipped and listed in :attr:`skipped`.
     """
 
     def __init__(
@@ -385,6 +399,9 @@ class BvhPoseSource:
         # clip id -> (the motion's kept frames, their indices); shared by for_skeleton() copies
         self._motions: dict[str, tuple[Any, np.ndarray]] | None = None
         self._cache: dict[str, np.ndarray] = {}
+        # clip id -> the clip's frame 0 alone (when plausible), and its retargeted rotations
+        self._first: dict[str, Any] = {}
+        self._first_cache: dict[str, np.ndarray] = {}
 
     # -- loading
     def _read(self, path: Path) -> Any:
@@ -397,7 +414,7 @@ class BvhPoseSource:
     def _load(self) -> dict[str, tuple[Any, np.ndarray]]:
         if self._motions is not None:
             return self._motions
-        from autorig.data.retarget import retarget_motion
+        from autorig.data.retarget import retarget_motion, upright_rest_motion
 
         motions: dict[str, tuple[Any, np.ndarray]] = {}
         ids_seen: dict[str, Path] = {}
@@ -407,7 +424,9 @@ class BvhPoseSource:
                 cid = f"bvh:{path.parent.parent.name}/{path.parent.name}/{path.stem}"
             ids_seen[cid] = path
             try:
-                motion = self._read(path)
+                # A rest pose that is no standing body (bone-local offsets) is rebased onto frame 0 here,
+                # on the whole clip, so every subset below shares one rest.
+                motion = upright_rest_motion(self._read(path), user_map=self.user_map)
                 # Only every frame_step-th frame is a candidate: retarget just those.
                 cand = np.arange(0, int(motion.rotations.shape[0]), max(1, self.frame_step))
                 ref = retarget_motion(_subset_motion(motion, cand), self.target_rest_joints,
@@ -422,6 +441,9 @@ class BvhPoseSource:
                 log.warning("skipping %s: no frame with plausible joint rotations", path)
                 self.skipped.append((str(path), "no frame with plausible joint rotations (mocap glitch)"))
                 continue
+            if ok[0]:  # frame 0 (often the calibration T-pose) for the tpose_frames kind
+                self._first[cid] = _subset_motion(motion, np.array([0]))
+                self._first_cache[cid] = ref.local_rot[0].astype(np.float32)
             good = np.flatnonzero(ok)
             keep = good[select_distinct_frames(ref.local_rot[good], self.min_distance_deg, 1, self.max_frames_per_clip)]
             # Keep only the kept frames of the motion: for_skeleton() re-targets those, and whole
@@ -451,13 +473,36 @@ class BvhPoseSource:
             self._cache[clip_id] = r.local_rot.astype(np.float32)
         return self._cache[clip_id]
 
+    @property
+    def first_frame_clips(self) -> list[str]:
+        """Clip ids whose frame 0 is plausible (the ``tpose_frames`` pose kind), in clip order."""
+        self._load()
+        return [c for c in self._motions if c in self._first]
+
+    def first_frame_rotations(self, clip_id: str) -> np.ndarray:
+        """(22, 3, 3) float32 local rotations of a clip's frame 0 (whether or not key-frame selection kept it).
+
+        Frame 0 is where most mocap files hold their calibration pose (a T-pose for the CMU
+        conversions) -- the pose a user's character file is often in.
+        """
+        self._load()
+        if clip_id not in self._first_cache:
+            from autorig.data.retarget import retarget_motion
+
+            r = retarget_motion(self._first[clip_id], self.target_rest_joints, user_map=self.user_map,
+                                up_axis=self.up_axis)
+            self._first_cache[clip_id] = r.local_rot[0].astype(np.float32)
+        return self._first_cache[clip_id]
+
     def for_skeleton(self, rest_joints: np.ndarray) -> "BvhPoseSource":
         """The same clips and kept frames, retargeted onto another bind skeleton (a character's)."""
         other = object.__new__(BvhPoseSource)
         other.__dict__.update(self.__dict__)
         other.target_rest_joints = np.asarray(rest_joints, dtype=np.float64).reshape(NUM_JOINTS, 3)
         other._motions = self._load()
+        other._first = self._first
         other._cache = {}
+        other._first_cache = {}
         other.skipped = list(self.skipped)
         return other
 
@@ -824,3 +869,205 @@ class RandomPoseSource:
 
     def __len__(self) -> int:
         return self.count
+
+
+# ------------------------------------------------------------------------------------ rest-like poses
+
+#: The rest-like kinds :class:`RestPoseSource` draws, and per kind the upper arm's range.
+#: ``elevation``: degrees *below* horizontal in the body's frontal plane (T-pose 0, arms down
+#: ~80); ``flexion``: shoulder flexion, degrees the arm swings forward from the side (arms forward
+#: ~90). Ranges are what users' bind poses span: exact T, A-poses of 30-50 degrees (Mixamo,
+#: Daz, VRoid, Unreal's mannequin), relaxed arms down, and the zombie pose of some scanned rigs.
+REST_KINDS: dict[str, dict[str, tuple[float, float]]] = {
+    "tpose": {"elevation": (-3.0, 3.0), "flexion": (-3.0, 3.0)},
+    "apose": {"elevation": (30.0, 50.0), "flexion": (-3.0, 8.0)},
+    "arms_down": {"elevation": (70.0, 85.0), "flexion": (-5.0, 12.0)},
+    "arms_forward": {"elevation": (-10.0, 15.0), "flexion": (80.0, 100.0)},
+}
+
+
+def upper_arm_angles(local_rot: np.ndarray, rest_joints: np.ndarray | None = None) -> np.ndarray:
+    """Upper-arm elevation and flexion (degrees) after FK, per side, in the pelvis' heading frame.
+
+    Elevation: angle of the arm bone (Arm -> ForeArm) below the horizontal plane; flexion: the
+    angle its horizontal part swings forward from the body's lateral axis (the root's own
+    rotated X, heading only, so facing does not matter).
+
+    Args:
+        local_rot: (..., 22, 3, 3).
+        rest_joints: (22, 3) T-pose bind skeleton; default :func:`reference_tpose`.
+    Returns:
+        (..., 2, 2) degrees: ``[side (left, right), (elevation, flexion)]``.
+    """
+    from autorig.geometry.kinematics import local_to_global, posed_joints_from_rotations
+    from autorig.skeleton import PARENTS
+
+    L = np.asarray(local_rot, dtype=np.float64)
+    b = reference_tpose() if rest_joints is None else np.asarray(rest_joints, dtype=np.float64)
+    G = np.asarray(local_to_global(L, list(PARENTS)))
+    P = np.asarray(posed_joints_from_rotations(G, b, list(PARENTS)))
+    # heading of the pelvis: its X axis projected on the floor
+    lat = G[..., 0, :, 0].copy()
+    lat[..., 1] = 0.0
+    lat /= np.maximum(np.linalg.norm(lat, axis=-1, keepdims=True), 1e-12)
+    fwd = np.cross(lat, np.array([0.0, 1.0, 0.0]))
+    out = np.zeros(L.shape[:-3] + (2, 2))
+    for i, (side, sign) in enumerate((("Left", 1.0), ("Right", -1.0))):
+        v = P[..., JOINT_INDEX[side + "ForeArm"], :] - P[..., JOINT_INDEX[side + "Arm"], :]
+        v /= np.linalg.norm(v, axis=-1, keepdims=True)
+        out[..., i, 0] = np.degrees(np.arcsin(np.clip(-v[..., 1], -1.0, 1.0)))
+        out[..., i, 1] = np.degrees(np.arctan2(np.sum(v * fwd, -1), sign * np.sum(v * lat, -1)))
+    return out
+
+
+class RestPoseSource:
+    """Rest-like poses: T-pose, A-pose, arms down, arms forward, each with small jitter.
+
+    The poses a user's character file is usually in (its bind pose), so the networks see
+    them as well as motion. Built in the anatomical parameters of :class:`RandomPoseSource`
+    (:func:`params_to_local`): the upper arm's elevation and flexion are drawn per side from
+    the kind's range in :data:`REST_KINDS` and then hit exactly (measured after FK on
+    :func:`reference_tpose`, so the clavicle and spine jitter are compensated); around them
+    elbows bend a little (0-12 degrees), wrists, clavicles, spine, neck and head move a few
+    degrees, legs stand slightly apart or together with small toe-out and knee bend. A
+    fraction ``exact`` of poses are the kind's centre with no jitter at all.
+
+    Pose ``k`` is a function of ``(seed, k)`` alone; its clip id is ``rest:<kind>:<k>`` (frame
+    0), split by :func:`split_of` like every other clip.
+
+    Args:
+        seed: generator seed.
+        count: number of poses.
+        kinds: ``{kind: weight}`` over :data:`REST_KINDS` (default: equal weights).
+        exact: probability of a jitter-free pose.
+        jitter: scale of all jitter (0: every pose is its kind's arm angles with nothing else moved).
+    """
+
+    def __init__(self, seed: int, count: int = 1000, *, kinds: Mapping[str, float] | None = None,
+                 exact: float = 0.1, jitter: float = 1.0):
+        self.seed = int(seed)
+        self.count = int(count)
+        kinds = dict(kinds) if kinds else {k: 1.0 for k in REST_KINDS}
+        unknown = set(kinds) - set(REST_KINDS)
+        if unknown or any(v < 0 for v in kinds.values()) or sum(kinds.values()) <= 0:
+            raise ValueError(f"rest kinds must be among {sorted(REST_KINDS)} with non-negative weights, "
+                             f"not all zero: {kinds}")
+        self.kinds = [k for k in REST_KINDS if kinds.get(k, 0) > 0]
+        w = np.array([float(kinds[k]) for k in self.kinds])
+        self._p = w / w.sum()
+        self.exact = float(exact)
+        self.jitter = float(jitter)
+        _, self._lo, self._hi = limit_arrays()
+
+    def kind_of(self, k: int) -> str:
+        return self.kinds[int(np.random.default_rng([self.seed, int(k), 1]).choice(len(self.kinds), p=self._p))]
+
+    def clip_id(self, k: int) -> str:
+        return f"rest:{self.kind_of(k)}:{int(k)}"
+
+    def targets(self, k: int) -> np.ndarray:
+        """(2, 2) degrees: the (elevation, flexion) pose ``k`` gives each upper arm (left, right)."""
+        return self._draw(k)[1]
+
+    def _draw(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        if not 0 <= k < self.count:
+            raise IndexError(k)
+        kind = self.kind_of(k)
+        rng = np.random.default_rng([self.seed, int(k), 2])
+        rng_exact = rng.random()
+        rng_ang = rng.uniform(size=(2, 2))
+        rng_jit = rng.normal(size=(NUM_JOINTS, 3))
+        rng_u = rng.uniform(size=(NUM_JOINTS, 3))
+        ranges = REST_KINDS[kind]
+        lo = np.array([ranges["elevation"][0], ranges["flexion"][0]])
+        hi = np.array([ranges["elevation"][1], ranges["flexion"][1]])
+        p = np.zeros((NUM_JOINTS, 3))
+        if rng_exact < self.exact:
+            return p, np.broadcast_to(0.5 * (lo + hi), (2, 2)).copy()
+        tgt = lo + (hi - lo) * rng_ang  # (side, (elev, flex))
+        j = self.jitter
+
+        s = rng_jit * j
+        for n in ("Spine", "Spine1", "Spine2"):
+            p[JOINT_INDEX[n]] = s[JOINT_INDEX[n]] * (1.5, 1.5, 1.0)
+        p[JOINT_INDEX["Neck"]] = s[JOINT_INDEX["Neck"]] * 3.0
+        p[JOINT_INDEX["Head"]] = s[JOINT_INDEX["Head"]] * 3.0
+        for side in ("Left", "Right"):
+            J = lambda n: JOINT_INDEX[side + n]  # noqa: E731
+            p[J("Shoulder")] = s[J("Shoulder")] * 2.0
+            # elbow: a small flexion, a little forearm twist
+            p[J("ForeArm")] = (s[J("ForeArm"), 0] * 5.0, -12.0 * j * rng_u[J("ForeArm"), 1], 0.0)
+            p[J("Hand")] = s[J("Hand")] * (3.0, 4.0, 6.0)
+            p[J("Arm"), 0] = s[J("Arm"), 0] * 5.0  # upper-arm twist
+            # legs: apart (+z) or together, a little toe-out, an almost straight knee
+            p[J("UpLeg")] = (s[J("UpLeg"), 0] * 3.0, s[J("UpLeg"), 1] * 4.0, -2.0 + 8.0 * j * rng_u[J("UpLeg"), 2])
+            p[J("Leg")] = (5.0 * j * rng_u[J("Leg"), 0], 0.0, 0.0)
+            p[J("Foot")] = s[J("Foot")] * (3.0, 3.0, 2.0)
+            p[J("ToeBase")] = (s[J("ToeBase"), 0] * 3.0, 0.0, 0.0)
+        p = np.clip(p, self._lo, self._hi)
+        p[0] = 0.0
+        return p, tgt
+
+    def describe(self, k: int) -> tuple[str, np.ndarray]:
+        """``(kind, anatomical params (22, 3) deg)`` of pose k, the arms aimed at their targets."""
+        params, tgt = self._draw(k)
+        return self.kind_of(k), _aim_arms(params, tgt, self._lo, self._hi)
+
+    def sample(self, k: int) -> PoseSample:
+        kind, params = self.describe(k)
+        return PoseSample(f"rest:{kind}:{int(k)}", 0, params_to_local(params).astype(np.float32))
+
+    def samples(self, split: str | None = None, fractions: Mapping[str, float] | Sequence[float] = DEFAULT_FRACTIONS,
+                seed: int = 0) -> list[PoseSample]:
+        """All poses, optionally only those in ``split`` (by :func:`split_of` on their clip ids)."""
+        return [self.sample(k) for k in range(self.count)
+                if split is None or split_of(self.clip_id(k), fractions, seed) == split]
+
+    def __iter__(self) -> Iterator[PoseSample]:
+        for k in range(self.count):
+            yield self.sample(k)
+
+    def __len__(self) -> int:
+        return self.count
+
+
+def _arm_direction(elev: float, flex: float) -> np.ndarray:
+    """(3,) unit direction of a left arm ``elev`` degrees below the horizontal, ``flex`` degrees
+    forward of the lateral axis (+X)."""
+    e, f = np.radians(elev), np.radians(flex)
+    d = np.array([np.cos(e) * np.cos(f), -np.sin(e), np.cos(e) * np.sin(f)])
+    return d
+
+
+def _aim_arms(params: np.ndarray, tgt: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Set each upper arm's swing so the posed bone has the target (elevation, flexion).
+
+    The swing is the shortest arc from the arm's rest direction to the target direction,
+    in the frame its parent (the clavicle, after the spine) has in the pose -- so the target
+    holds exactly whatever the jitter above did. The twist parameter is kept.
+    """
+    from autorig.geometry.kinematics import local_to_global
+    from autorig.data.retarget import shortest_arc
+    from autorig.skeleton import PARENTS
+
+    p = np.array(params, dtype=np.float64, copy=True)
+    b = reference_tpose()
+    for i, side in enumerate(("Left", "Right")):
+        j = JOINT_INDEX[side + "Arm"]
+        p[j, 1:] = 0.0
+        L = params_to_local(p)
+        G = np.asarray(local_to_global(L, list(PARENTS)))
+        sign = 1.0 if side == "Left" else -1.0
+        d = _arm_direction(float(tgt[i, 0]), float(tgt[i, 1]))
+        d[0] *= sign
+        # the arm's twist about its bone stays; the swing takes its bone to d in world
+        Gp = G[PARENTS[j]]
+        twist_L = L[j]
+        bone_now = Gp @ twist_L @ (b[JOINT_INDEX[side + "ForeArm"]] - b[j])
+        S = Gp.T @ shortest_arc(bone_now, d) @ Gp  # swing in the parent's frame
+        Lj = S @ twist_L
+        full = L.copy()
+        full[j] = Lj
+        pp = pose_parameters(full)[j]
+        p[j] = pp
+    return np.clip(p, lo, hi)

@@ -86,6 +86,9 @@ __all__ = [
     "retarget_motion",
     "retarget_clip22",
     "source_axes_rotation",
+    "convention_map",
+    "rebase_rest",
+    "upright_rest_motion",
     "rest_positions",
     "fill_chain_gaps",
     "shortest_arc",
@@ -452,6 +455,147 @@ def fill_chain_gaps(jmap: JointMap, rest: np.ndarray) -> JointMap:
     return JointMap(list(jmap.source_names), list(parents), target_of, src_of, missing, interpolated)
 
 
+# ------------------------------------------------------------------------------ skeleton conventions
+
+#: Name overrides for BVH conventions whose names the generic matcher reads wrongly, keyed by
+#: lower-case name; applied only when every name of the convention's signature is present, so a
+#: rig that merely shares one name is not touched. ``None`` folds the joint into its parent.
+_CONVENTIONS: tuple[tuple[str, frozenset[str], dict[str, str | None]], ...] = (
+    # CMU's own ASF names (the 31-joint files converted straight from the ASF/AMC data):
+    # one-word names without a separable side token, and two neck segments.
+    ("cmu_asf", frozenset({"lfemur", "rfemur", "lhumerus", "rhumerus", "ltibia", "rtibia"}), {
+        **{f"{s}{k}": f"{side}{v}" for s, side in (("l", "Left"), ("r", "Right")) for k, v in (
+            ("femur", "UpLeg"), ("tibia", "Leg"), ("foot", "Foot"), ("toes", "ToeBase"), ("clavicle", "Shoulder"),
+            ("humerus", "Arm"), ("radius", "ForeArm"), ("wrist", "Hand"))},
+        **{f"{s}{k}": None for s in "lr" for k in ("hipjoint", "hand", "fingers", "thumb")},
+        "lowerneck": "Neck", "upperneck": None, "head": "Head",
+    }),
+    # cgspeed's 3ds Max names: Collar is the clavicle and *Shoulder* the upper arm; the CMU neck's
+    # lower segment is "lowerneck" and the upper one "Neck".
+    ("cgspeed_max", frozenset({"leftcollar", "leftshoulder", "leftelbow", "leftwrist", "lowerneck"}), {
+        "leftcollar": "LeftShoulder", "rightcollar": "RightShoulder", "leftshoulder": "LeftArm",
+        "rightshoulder": "RightArm", "lowerneck": "Neck", "neck": None, "lhand": None, "rhand": None,
+    }),
+    # Reallusion CC_Base: NeckTwist01 is the neck bone proper (the matcher drops "twist" bones).
+    ("cc_base", frozenset({"cc_base_hip", "cc_base_necktwist01", "cc_base_head"}), {
+        "cc_base_necktwist01": "Neck",
+    }),
+)
+
+
+def convention_map(names: Sequence[str]) -> dict[str, str | None]:
+    """Name overrides for the known BVH conventions a skeleton belongs to (empty when none).
+
+    Also folds every ``*ShareBone`` (Reallusion's deformation helpers: they sit on a real
+    joint, e.g. beside ``ToeBase``, and would otherwise take its name).
+    """
+    low = {str(n).strip().lower() for n in names}
+    out: dict[str, str | None] = {}
+    for _, signature, overrides in _CONVENTIONS:
+        if signature <= low:
+            out.update({k: v for k, v in overrides.items() if k in low})
+    for n in names:
+        if "sharebone" in str(n).lower():
+            out[str(n).strip().lower()] = None
+    return out
+
+
+def _rest_is_upright(rest: np.ndarray, jmap: JointMap) -> bool:
+    """True when a rest pose is a standing biped: head above the hips above both feet.
+
+    "Above" is along hips -> head; BVH files whose offsets are in bone-local frames (every
+    bone along +Y, as some DCC exporters write them) give a rest with the legs pointing up.
+    """
+    def p(name: str) -> np.ndarray | None:
+        s = int(jmap.source_of[JOINT_INDEX[name]])
+        return None if s < 0 else rest[s]
+
+    hips = p("Hips")
+    top = next((q for q in (p("Head"), p("Neck"), p("Spine2")) if q is not None), None)
+    if hips is None or top is None:
+        return True  # nothing to judge by; let the retargeter report what it lacks
+    up = top - hips
+    n = np.linalg.norm(up)
+    if n < 1e-12:
+        return True
+    up /= n
+    for side in ("Left", "Right"):
+        for knee, foot in ((side + "Leg", side + "Foot"),):
+            fk, ff = p(knee), p(foot)
+            if ff is not None and np.dot(ff - hips, up) > -0.25 * n:
+                return False
+            if fk is not None and ff is not None and np.dot(ff - fk, up) > 0:
+                return False
+    return True
+
+
+def rebase_rest(local_rot: np.ndarray, root_pos: np.ndarray, offsets: np.ndarray, parents: Sequence[int],
+                frame: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Re-express a motion so that its rest pose (all local rotations identity) is one of its frames.
+
+    Exact: every frame's joint positions are unchanged. With ``G`` the global rotations and
+    ``k`` the frame, the new globals are ``G_t G_k^T`` and the new offsets ``G_k,parent o_j``
+    (world-aligned), so FK of the new motion reproduces the old one.
+
+    Args:
+        local_rot: (T, S, 3, 3). root_pos: (T, 3) first root's position. offsets: (S, 3).
+    Returns:
+        ``(local_rot (T, S, 3, 3), root_pos (T, 3), offsets (S, 3))``.
+    """
+    parents = [int(p) for p in parents]
+    L = np.asarray(local_rot, dtype=np.float64)
+    G = np.asarray(local_to_global(L, parents))
+    Gk = G[frame]
+    offs = np.asarray(offsets, dtype=np.float64).copy()
+    for j, p in enumerate(parents):
+        if p >= 0:
+            offs[j] = Gk[p] @ offs[j]
+    G_new = G @ np.swapaxes(Gk, -1, -2)[None]
+    L_new = np.asarray(global_to_local(G_new, parents))
+    rp = np.asarray(root_pos, dtype=np.float64)
+    roots = [j for j, p in enumerate(parents) if p < 0]
+    offs[roots[0]] = rp[frame]
+    return L_new, rp.copy(), offs
+
+
+def upright_rest_motion(motion: Any, frame: int = 0, user_map: dict[str, str | None] | None = None) -> Any:
+    """The motion itself when its rest pose stands upright, else a copy rebased onto ``frame``.
+
+    See :func:`rebase_rest`; used for BVH files written with bone-local offsets (Reallusion's
+    CC_Base exports: identity rotations put the legs above the head, frame 0 is the T-pose).
+
+    Raises:
+        ValueError: neither the rest pose nor the frame is an upright biped.
+    """
+    import copy
+
+    names, parents, offsets, rot, root_pos, _ = _motion_fields(motion)
+    jm = match_skeleton(names, parents, user_map if user_map else convention_map(names))
+    if jm.source_of[0] < 0 or _rest_is_upright(rest_positions(offsets, parents), jm):
+        return motion
+    if root_pos is None:
+        root_pos = np.broadcast_to(offsets[[j for j, p in enumerate(parents) if p < 0][0]], (len(rot), 3))
+    L, rp, offs = rebase_rest(rot, root_pos, offsets, parents, frame)
+    if not _rest_is_upright(rest_positions(offs, parents), jm):
+        raise ValueError(f"neither the rest pose nor frame {frame} is an upright biped")
+    out = copy.copy(motion)
+    out.offsets = offs
+    out.rotations = L
+    trans = getattr(motion, "translations", None)
+    if trans is not None and np.ndim(trans) == 3:
+        # translations hold the offsets for joints without position channels
+        t = np.broadcast_to(offs, np.shape(trans)).copy()
+        has = np.asarray(getattr(motion, "has_position", np.zeros(len(parents), bool)))
+        roots = [j for j, p in enumerate(parents) if p < 0]
+        for j in np.flatnonzero(has):
+            if j not in roots:
+                raise ValueError("cannot rebase a motion with position channels below the root")
+        t[:, roots[0]] = rp
+        out.translations = t
+    out.rest_frame = int(frame)
+    return out
+
+
 #: Joints whose rest orientation is a body frame, not a bone direction (see the module docstring).
 _PELVIS_FRAME_JOINTS = ("Hips", "Spine", "Spine1")
 _CHEST_FRAME_JOINTS = ("Spine2", "Neck", "Head", "LeftShoulder", "RightShoulder")
@@ -536,7 +680,7 @@ def build_retargeter(
     b = np.asarray(target_rest_joints, dtype=np.float64).reshape(NUM_JOINTS, 3)
     rest = rest_positions(offsets, parents)
     if jmap is None:
-        jmap = match_skeleton(list(names), parents, user_map)
+        jmap = match_skeleton(list(names), parents, user_map if user_map else convention_map(names))
         if not user_map:
             jmap = fill_chain_gaps(jmap, rest)
     if jmap.source_of[0] < 0:
@@ -661,6 +805,7 @@ def retarget_motion(motion: Any, target_rest_joints: np.ndarray, **kwargs: Any) 
 
     Keyword options as :func:`build_retargeter` (``user_map``, ``up_axis``, ...).
     """
+    motion = upright_rest_motion(motion, user_map=kwargs.get("user_map"))
     names, parents, offsets, rot, root_pos, ft = _motion_fields(motion)
     return retarget(names, parents, offsets, rot, root_pos, target_rest_joints, frame_time=ft, **kwargs)
 
