@@ -7,7 +7,10 @@
 Config -> data -> model -> optimizer -> loop (tqdm) -> validate per epoch -> CSV -> last/best checkpoints.
 Validation: MPJPE of the decoded joints (decode.method: per-heatmap argmax in the occupied region, or the
 skeleton-aware decoder of autorig/models/joint_decode.py; sub-voxel quadratic refinement, mapped to the
-network frame through GridSpec) in units of character height (divided by norm_scale).
+network frame through GridSpec) in units of character height (divided by norm_scale). Joints a rule placed
+(shard ``joint_placed``) are left out of the loss and the metrics. ``val_mpjpe`` pools all validation poses;
+``val/anny/mpjpe`` and ``val/real/mpjpe`` are the anny bodies and the real characters apart, and
+``val/kind_mean/mpjpe`` their mean (``train.best_metric`` may name any of them).
 """
 from __future__ import annotations
 
@@ -48,7 +51,10 @@ def validate(model, loader, rt, cfg) -> dict:
     model.eval()
     R = int(cfg["model"]["resolution"])
     sums = {f"err_{j}": 0.0 for j in range(NUM_JOINTS)}
+    sums.update({f"cnt_{j}": 0.0 for j in range(NUM_JOINTS)})
     sums.update(count=0.0, loss_sum=0.0)
+    for kind in common.REPORT_KINDS:
+        sums.update({f"{kind}/n": 0.0, f"{kind}/mpjpe": 0.0})
     sigma = float(cfg["model"]["sigma"]) / 2.0
     max_batches = cfg["train"].get("val_max_batches")
     sym = bool(cfg["loss"].get("symmetric_pairs", False))
@@ -57,17 +63,27 @@ def validate(model, loader, rt, cfg) -> dict:
             break
         b = to_dev(batch, rt.device)
         outs = model(b["input"])
-        sums["loss_sum"] += float(jointnet_loss(outs, b["joints_hm"], sigma, symmetric_pairs=sym).bce) * len(b["input"])
+        sums["loss_sum"] += float(jointnet_loss(outs, b["joints_hm"], sigma, symmetric_pairs=sym,
+                                                joint_mask=b["joint_mask"]).bce) * len(b["input"])
         pred = predict_joints(outs[-1], b, R, cfg["decode"])
         err = np.linalg.norm(pred - batch["joints"].numpy(), axis=-1) / batch["height"].numpy()[:, None]
+        m = batch["joint_mask"].numpy().astype(np.float64)
         for j in range(NUM_JOINTS):
-            sums[f"err_{j}"] += float(err[:, j].sum())
+            sums[f"err_{j}"] += float((err[:, j] * m[:, j]).sum())
+            sums[f"cnt_{j}"] += float(m[:, j].sum())
         sums["count"] += float(len(err))
+        per_sample = (err * m).sum(1) / np.maximum(m.sum(1), 1.0)
+        for kind, sel in common.kind_masks(batch["kind"]).items():
+            sums[f"{kind}/n"] += float(sel.sum())
+            sums[f"{kind}/mpjpe"] += float(per_sample[sel].sum())
     s = all_reduce_sums(sums, rt)
     n = max(s["count"], 1.0)
+    kept = max(sum(s[f"cnt_{j}"] for j in range(NUM_JOINTS)), 1.0)
     out = {"val_bce": s["loss_sum"] / n,
-           "val_mpjpe": sum(s[f"err_{j}"] for j in range(NUM_JOINTS)) / (n * NUM_JOINTS)}
-    out.update({f"val_mpjpe_{JOINT_NAMES[j]}": s[f"err_{j}"] / n for j in range(NUM_JOINTS)})
+           "val_mpjpe": sum(s[f"err_{j}"] for j in range(NUM_JOINTS)) / kept}
+    out.update(common.kind_rows(s, "val", {"mpjpe": "mpjpe"}))
+    out.update({f"val_mpjpe_{JOINT_NAMES[j]}": s[f"err_{j}"] / s[f"cnt_{j}"] if s[f"cnt_{j}"] > 0 else float("nan")
+                for j in range(NUM_JOINTS)})
     return out
 
 
@@ -143,7 +159,7 @@ def main(argv=None) -> int:
                 outs = model(b["input"])
             loss = jointnet_loss([o.float() for o in outs], b["joints_hm"], sigma_hm,
                                  integral_weight=lc["integral_weight"], pos_weight=lc["pos_weight"],
-                                 symmetric_pairs=bool(lc.get("symmetric_pairs", False)))
+                                 symmetric_pairs=bool(lc.get("symmetric_pairs", False)), joint_mask=b["joint_mask"])
             opt.zero_grad(set_to_none=True)
             scaler.scale(loss.total).backward()
             if tc.get("grad_clip"):
@@ -170,7 +186,8 @@ def main(argv=None) -> int:
                "lr": opt.param_groups[0]["lr"], "time_s": time.time() - t0, **val}
         if rt.is_main:
             logger.log(row, step)
-            print(f"epoch {epoch} step {step}: train {row['train_loss']:.5f} | val MPJPE {val['val_mpjpe']:.4f} h")
+            print(f"epoch {epoch} step {step}: train {row['train_loss']:.5f} | val MPJPE {val['val_mpjpe']:.4f} h"
+                  f" (anny {val['val/anny/mpjpe']:.4f}, real {val['val/real/mpjpe']:.4f})")
             best = common.save_last_and_best(
                 out_dir, net="jointnet", model=model, opt=opt, sched=sched, scaler=scaler, step=step,
                 epoch=epoch + 1 if epoch_done else epoch, epoch_step=0 if epoch_done else epoch_step, cfg=cfg,

@@ -6,7 +6,9 @@
 
 Config -> data -> model -> optimizer -> loop (tqdm) -> validate per epoch -> CSV -> last/best checkpoints.
 Validation: mean and per-joint geodesic angle error (degrees) and bind-pose MPJPE (character heights),
-on the validation characters with a fixed joint-noise level (``augment.val_noise_std``).
+on the validation characters with a fixed joint-noise level (``augment.val_noise_std``). Joints a rule
+placed (shard ``joint_placed``) are left out of the loss and the metrics; ``val/anny/*`` and ``val/real/*``
+report the anny bodies and the real characters apart, ``val/kind_mean/*`` their mean.
 """
 from __future__ import annotations
 
@@ -40,22 +42,37 @@ def validate(model, loader, rt) -> dict:
     """Mean / per-joint angle error (deg) and bind-pose MPJPE (character heights)."""
     model.eval()  # BatchNorm uses running statistics, dropout off
     sums = {f"ang_{j}": 0.0 for j in range(NUM_JOINTS)}
+    sums.update({f"cnt_{j}": 0.0 for j in range(NUM_JOINTS)})
     sums.update(bind_sum=0.0, count=0.0)
+    for kind in common.REPORT_KINDS:
+        sums.update({f"{kind}/n": 0.0, f"{kind}/angle": 0.0, f"{kind}/bind": 0.0})
     for batch in loader:
         b = to_dev(batch, rt.device)
         pred = model(b["joints_in"])
         ang = torch.rad2deg(geodesic_angle(pred, b["rotations"]))  # (B, 22)
         gt_bind = bind_joints_from_pose(b["joints"], b["rotations"], PARENTS)
         err = bind_pose_error(pred, b["joints_in"], gt_bind, b["height"])  # (B, 22)
+        m = b["joint_mask"].to(ang.dtype)
+        kept = m.sum(-1).clamp(min=1.0)
         for j in range(NUM_JOINTS):
-            sums[f"ang_{j}"] += float(ang[:, j].sum())
-        sums["bind_sum"] += float(err.mean(-1).sum())
+            sums[f"ang_{j}"] += float((ang[:, j] * m[:, j]).sum())
+            sums[f"cnt_{j}"] += float(m[:, j].sum())
+        per_bind = ((err * m).sum(-1) / kept).cpu().numpy()
+        per_ang = ((ang * m).sum(-1) / kept).cpu().numpy()
+        sums["bind_sum"] += float(per_bind.sum())
         sums["count"] += float(ang.shape[0])
+        for kind, sel in common.kind_masks(batch["kind"]).items():
+            sums[f"{kind}/n"] += float(sel.sum())
+            sums[f"{kind}/angle"] += float(per_ang[sel].sum())
+            sums[f"{kind}/bind"] += float(per_bind[sel].sum())
     sums = all_reduce_sums(sums, rt)
     n = max(sums["count"], 1.0)
-    out = {"val_angle_deg": sum(sums[f"ang_{j}"] for j in range(NUM_JOINTS)) / (n * NUM_JOINTS),
+    out = {"val_angle_deg": sum(sums[f"ang_{j}"] for j in range(NUM_JOINTS))
+           / max(sum(sums[f"cnt_{j}"] for j in range(NUM_JOINTS)), 1.0),
            "val_bind_mpjpe": sums["bind_sum"] / n}
-    out.update({f"val_angle_{JOINT_NAMES[j]}": sums[f"ang_{j}"] / n for j in range(NUM_JOINTS)})
+    out.update(common.kind_rows(sums, "val", {"angle_deg": "angle", "bind_mpjpe": "bind"}))
+    out.update({f"val_angle_{JOINT_NAMES[j]}": sums[f"ang_{j}"] / sums[f"cnt_{j}"] if sums[f"cnt_{j}"] > 0
+                else float("nan") for j in range(NUM_JOINTS)})
     return out
 
 
@@ -129,7 +146,7 @@ def main(argv=None) -> int:
                 pred = model(b["joints_in"])
             gt_bind = bind_joints_from_pose(b["joints"], b["rotations"], PARENTS)
             loss = rotnet_loss(pred.float(), b["rotations"], b["joints_in"], gt_bind, b["height"],
-                               bind_weight=cfg["loss"]["bind_weight"])
+                               bind_weight=cfg["loss"]["bind_weight"], joint_mask=b["joint_mask"])
             opt.zero_grad(set_to_none=True)
             scaler.scale(loss.total).backward()
             if tc.get("grad_clip"):
@@ -157,6 +174,7 @@ def main(argv=None) -> int:
         if rt.is_main:
             logger.log(row, step)
             print(f"epoch {epoch} step {step}: train {row['train_loss']:.4f} | val angle {val['val_angle_deg']:.2f} deg"
+                  f" (anny {val['val/anny/angle_deg']:.2f}, real {val['val/real/angle_deg']:.2f})"
                   f" | bind MPJPE {val['val_bind_mpjpe']:.4f} h")
             best = common.save_last_and_best(
                 out_dir, net="rotnet", model=model, opt=opt, sched=sched, scaler=scaler, step=step,

@@ -7,7 +7,10 @@
 Config -> data -> model -> optimizer -> loop (tqdm) -> validate per epoch -> CSV -> last/best checkpoints.
 Validation (on the filtered weights: at most 3 influences above 0.2, renormalised): L1 per vertex, and
 RigNet's precision / recall of the per-vertex influence sets (weight > 1e-4); with
-``augment.val_perturb_std > 0`` also on bone distances recomputed from perturbed joints.
+``augment.val_perturb_std > 0`` also on bone distances recomputed from perturbed joints. A joint a rule
+placed (shard ``joint_placed``, e.g. a toe the asset lacks) is merged into its parent in the loss and the
+metrics (``soft_cross_entropy(joint_mask=...)``); ``val/anny/*`` and ``val/real/*`` report the anny bodies
+and the real characters apart, ``val/kind_mean/*`` their mean.
 """
 from __future__ import annotations
 
@@ -21,7 +24,8 @@ import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 from autorig.geometry.kinematics import filter_weights  # noqa: E402
-from autorig.models.skinnet import build_skinnet, collate_graphs, skin_metrics, soft_cross_entropy  # noqa: E402
+from autorig.models.skinnet import (build_skinnet, collate_graphs, merge_placed_weights, skin_metrics,  # noqa: E402
+                                    soft_cross_entropy)
 from autorig.train import common  # noqa: E402
 from autorig.train.datasets import SkinNetDataset, list_shards  # noqa: E402
 from autorig.train.logger import MetricLogger  # noqa: E402
@@ -33,19 +37,33 @@ from autorig.train.runtime import (all_reduce_sums, autocast, cleanup_runtime, g
 def validate(model, loader, rt, fc: dict, prefix: str = "val") -> dict:
     model.eval()
     sums = {"l1_sum": 0.0, "precision_sum": 0.0, "recall_sum": 0.0, "count": 0.0, "ce_sum": 0.0, "meshes": 0.0}
+    for kind in common.REPORT_KINDS:
+        sums.update({f"{kind}/n": 0.0, f"{kind}/l1_sum": 0.0, f"{kind}/precision_sum": 0.0,
+                     f"{kind}/recall_sum": 0.0})
     for batch in loader:
         g = batch["graph"].to(rt.device)
         gt = batch["v_weights"].to(rt.device)
+        vmask = batch["joint_mask"].to(rt.device)[g.batch]
         logp = model(g).float()
-        sums["ce_sum"] += float(soft_cross_entropy(logp, gt, g.batch, g.num_graphs)) * g.num_graphs
+        sums["ce_sum"] += float(soft_cross_entropy(logp, gt, g.batch, g.num_graphs, joint_mask=vmask)) * g.num_graphs
         sums["meshes"] += g.num_graphs
         w = filter_weights(logp.exp(), k=fc["k"], threshold=fc["threshold"])
+        # placed joints scored as part of their parent (their GT weight is a rule's split of it)
+        w, gt = merge_placed_weights(w, vmask), merge_placed_weights(gt, vmask)
         for k, v in skin_metrics(w, gt, fc["influence_threshold"]).items():
             sums[k] += v
+        vb = g.batch.cpu().numpy()
+        for kind, sel in common.kind_masks(batch["kind"]).items():
+            vsel = torch.from_numpy(sel[vb]).to(w.device)
+            if bool(vsel.any()):
+                for k, v in skin_metrics(w[vsel], gt[vsel], fc["influence_threshold"]).items():
+                    sums[f"{kind}/n" if k == "count" else f"{kind}/{k}"] += v
     s = all_reduce_sums(sums, rt)
     n = max(s["count"], 1.0)
-    return {f"{prefix}_loss": s["ce_sum"] / max(s["meshes"], 1.0), f"{prefix}_l1": s["l1_sum"] / n,
-            f"{prefix}_precision": s["precision_sum"] / n, f"{prefix}_recall": s["recall_sum"] / n}
+    out = {f"{prefix}_loss": s["ce_sum"] / max(s["meshes"], 1.0), f"{prefix}_l1": s["l1_sum"] / n,
+           f"{prefix}_precision": s["precision_sum"] / n, f"{prefix}_recall": s["recall_sum"] / n}
+    out.update(common.kind_rows(s, prefix, {"l1": "l1_sum", "precision": "precision_sum", "recall": "recall_sum"}))
+    return out
 
 
 def main(argv=None) -> int:
@@ -119,7 +137,8 @@ def main(argv=None) -> int:
             gt = batch["v_weights"].to(rt.device)
             with autocast(rt, tc["amp"]):
                 logp = model(g)
-            loss = soft_cross_entropy(logp.float(), gt, g.batch, g.num_graphs)
+            loss = soft_cross_entropy(logp.float(), gt, g.batch, g.num_graphs,
+                                      joint_mask=batch["joint_mask"].to(rt.device)[g.batch])
             opt.zero_grad(set_to_none=True)
             scaler.scale(loss).backward()
             if tc.get("grad_clip"):
@@ -149,6 +168,7 @@ def main(argv=None) -> int:
         if rt.is_main:
             logger.log(row, step)
             print(f"epoch {epoch} step {step}: train {row['train_loss']:.4f} | val L1 {val['val_l1']:.4f} "
+                  f"(anny {val['val/anny/l1']:.4f}, real {val['val/real/l1']:.4f}) "
                   f"P {val['val_precision']:.3f} R {val['val_recall']:.3f}")
             best = common.save_last_and_best(
                 out_dir, net="skinnet", model=model, opt=opt, sched=sched, scaler=scaler, step=step,

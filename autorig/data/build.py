@@ -197,6 +197,19 @@ class CharacterTask:
     path: str | None = None
     name: str | None = None
     licence: str | None = None
+    poses: int | None = None  # None: poses.per_character
+    design: str | None = None  # the split unit: copies and variants of one design share a split
+    rel_path: str | None = None  # a rigged file's path inside its root (the split list's key)
+
+    @property
+    def source_kind(self) -> str:
+        return source_kind_of(self.kind)
+
+
+def source_kind_of(kind: str) -> str:
+    """``anny`` for parametric bodies, ``real`` for artist-made characters (rigged files and
+    the paper's Mixamo release): validation and evaluation report the two as separate rows."""
+    return "anny" if kind == "anny" else "real"
 
 
 def _unit_hash(seed: int, salt: str, key: str) -> float:
@@ -229,44 +242,169 @@ def _assign_splits(keys: list[str], seed: int, fractions: dict[str, float]) -> l
     return out
 
 
-def plan_characters(cfg: dict) -> list[CharacterTask]:
-    """The full, seed-determined list of character tasks."""
+def read_split_list(path: str | Path) -> dict[str, tuple[str, str]]:
+    """A fixed character split list (configs/data/real_characters.yaml):
+    ``{relative file path: (split, design)}``.
+
+    The file holds ``designs: {design: {split: train|val|test, files: [relative paths]}}``;
+    every file of a design (copies, remodels, outfit variants) gets the design's split.
+    """
+    import yaml
+
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    designs = data.get("designs") if isinstance(data, dict) else None
+    if not isinstance(designs, dict):
+        raise ValueError(f"{path}: a split list needs a 'designs' mapping")
+    out: dict[str, tuple[str, str]] = {}
+    for name, d in designs.items():
+        split = (d or {}).get("split")
+        if split not in SPLITS:
+            raise ValueError(f"{path}: design {name!r} has split {split!r}, not one of {SPLITS}")
+        for f in d.get("files") or []:
+            f = str(f).replace("\\", "/")
+            if f in out and out[f][0] != split:
+                raise ValueError(f"{path}: {f} is listed in two designs with different splits")
+            out[f] = (split, str(name))
+    return out
+
+
+def _rigged_id(rel: Path) -> str:
+    """``rig_<path inside the root, without suffix, '/' as '__'>`` (a file directly in its
+    root keeps the old ``rig_<stem>``; packs reuse file names, e.g. two ``Barbarian.glb``)."""
+    import re
+
+    parts = list(rel.with_suffix("").parts)
+    return "rig_" + "__".join(re.sub(r"[^A-Za-z0-9_-]+", "_", p).strip("_") or "x" for p in parts)
+
+
+def _source_roots(src: dict, base: str) -> list[Path]:
+    roots = list(src.get("roots") or [])
+    if src.get("root") is not None:
+        roots.insert(0, src["root"])
+    if not roots:
+        raise ValueError(f"character source {src.get('kind')!r} needs 'root' or 'roots'")
+    return [_resolve(base, r) for r in roots]
+
+
+def plan_sources(cfg: dict) -> tuple[list["CharacterTask"], list[dict]]:
+    """The seed-determined character tasks and, per ``characters.sources`` entry, what it
+    contributed (for the manifest): roots found and missing, files, pose count, split list use.
+
+    Sources:
+
+    * ``{kind: anny, count: N}``
+    * ``{kind: rigged, root: DIR | roots: [DIR, ...], copies: 1, licence: ..., share: S,
+      poses: N, split_list: FILE, optional: false}``
+    * ``{kind: mixamo_layout, root: DIR, optional: false}``
+
+    A root that does not exist is an error, unless the source says ``optional: true``: then
+    it is skipped, reported on stderr and listed under ``missing_roots`` in the manifest.
+
+    Poses per character: ``poses`` when given; else, for a source with ``share: S``
+    (0 <= S < 1), chosen so the source's samples are the fraction S of all samples:
+    with A the samples of the sources without a share and n the source's characters
+    (files x copies), ``poses = max(1, round(S / (1 - sum of shares) * A / n))``;
+    else ``poses.per_character``. The share is of planned characters: files that fail
+    to load lower it, and the manifest reports the share actually built.
+
+    Splits: a rigged file listed in the source's ``split_list`` (relative path inside its
+    root) gets the split of its design; any other character (and every anny body) is
+    split by a stable hash of its design key (``_assign_splits``); copies of a file share
+    its split.
+    """
     from autorig.data.characters import find_rigged_files, licence_for
 
     ccfg = cfg["characters"]
     base = cfg.get("_base_dir", ".")
+    per_char = int(cfg["poses"]["per_character"])
     raw: list[dict] = []
-    for src in ccfg["sources"]:
+    info: list[dict] = []
+    for si, src in enumerate(ccfg["sources"]):
         kind = src["kind"]
+        rep: dict[str, Any] = {"source": si, "kind": kind, "source_kind": source_kind_of(kind)}
+        info.append(rep)
+        optional = bool(src.get("optional", False))
         if kind == "anny":
             for k in range(int(src.get("count", 0))):
-                raw.append({"kind": "anny", "id": f"anny_{k:05d}"})
+                raw.append({"kind": "anny", "id": f"anny_{k:05d}", "source": si})
         elif kind == "rigged":
-            root = _resolve(base, src["root"])
-            if not root.is_dir():
-                continue
+            roots = _source_roots(src, base)
+            rep.update(roots=[str(r) for r in roots], missing_roots=[], files=0, unlisted=[])
+            listed: dict[str, tuple[str, str]] = {}
+            if src.get("split_list"):
+                sl = _resolve(base, src["split_list"])
+                if not sl.is_file():
+                    raise FileNotFoundError(f"characters.sources.{si}.split_list not found: {sl}")
+                listed = read_split_list(sl)
+                rep["split_list"] = str(sl)
             copies = int(src.get("copies", 1))
-            for p in find_rigged_files(root):
-                for c in range(copies):
-                    suffix = "" if c == 0 else f"_v{c}"
-                    raw.append({"kind": "rigged", "id": f"rig_{p.stem}{suffix}", "path": str(p),
-                                "licence": src.get("licence") or licence_for(p), "copy": c})
+            for root in roots:
+                if not root.is_dir():
+                    if not optional:
+                        raise FileNotFoundError(f"characters.sources.{si}: rigged root not found: {root} "
+                                                "(mark the source 'optional: true' to build without it)")
+                    rep["missing_roots"].append(str(root))
+                    continue
+                for p in find_rigged_files(root):
+                    rel = p.relative_to(root)
+                    key = rel.as_posix()
+                    fixed = listed.get(key)
+                    if listed and fixed is None:
+                        rep["unlisted"].append(key)
+                    rep["files"] += 1
+                    lic = src.get("licence") or licence_for(p)
+                    for c in range(copies):
+                        suffix = "" if c == 0 else f"_v{c}"
+                        raw.append({"kind": "rigged", "id": _rigged_id(rel) + suffix, "path": str(p),
+                                    "rel_path": key, "licence": lic, "copy": c, "source": si,
+                                    "design": fixed[1] if fixed else str(p), "fixed_split": fixed[0] if fixed else None})
         elif kind == "mixamo_layout":
             from autorig.data.mixamo_layout import list_layout_characters
 
             root = _resolve(base, src["root"])
+            rep.update(roots=[str(root)], missing_roots=[])
             if not root.is_dir():
+                if not optional:
+                    raise FileNotFoundError(f"characters.sources.{si}: mixamo_layout root not found: {root} "
+                                            "(mark the source 'optional: true' to build without it)")
+                rep["missing_roots"].append(str(root))
                 continue
             for name in list_layout_characters(root):
                 raw.append({"kind": "mixamo_layout", "id": f"mixamo_{name}", "path": str(root), "name": name,
-                            "licence": src.get("licence", "Mixamo (Adobe) terms; paper release")})
+                            "source": si, "licence": src.get("licence", "Mixamo (Adobe) terms; paper release")})
         else:
             raise ValueError(f"unknown character source kind {kind!r}")
+    ids = [r["id"] for r in raw]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise ValueError(f"two characters would get the same id {dup[:5]}: give the sources distinct files")
+
+    # Poses per character, per source (the share formula in the docstring).
+    n_of = {si: sum(1 for r in raw if r["source"] == si) for si in range(len(info))}
+    shares = {si: float(s["share"]) for si, s in enumerate(ccfg["sources"]) if s.get("share") is not None}
+    if any(not 0.0 <= v < 1.0 for v in shares.values()) or sum(shares.values()) >= 1.0:
+        raise ValueError(f"characters.sources[].share must be in [0, 1) and sum below 1, got {shares}")
+    fixed_poses = {si: (int(s["poses"]) if s.get("poses") is not None else None if si in shares else per_char)
+                   for si, s in enumerate(ccfg["sources"])}
+    base_samples = sum(n_of[si] * p for si, p in fixed_poses.items() if si not in shares and p is not None)
+    for si, sh in shares.items():
+        if fixed_poses[si] is None:
+            fixed_poses[si] = max(1, int(round(sh / (1.0 - sum(shares.values())) * base_samples / n_of[si]))) \
+                if n_of[si] else 0
+    for si, rep in enumerate(info):
+        rep.update(characters=n_of[si], poses_per_character=fixed_poses[si],
+                   planned_samples=n_of[si] * (fixed_poses[si] or 0))
+        if si in shares:
+            rep["share"] = shares[si]
+
     seed = int(cfg["seed"])
-    # Copies of one rigged file are one underlying character: they share a split.
-    base_keys = [r["path"] if r["kind"] == "rigged" else r["id"] for r in raw]
-    splits = _assign_splits(sorted(set(base_keys)), seed, ccfg.get("split_fractions", {}))
-    split_of_key = dict(zip(sorted(set(base_keys)), splits))
+    # Copies of one rigged file (and variants of a listed design) are one underlying
+    # character: they share a split.
+    design_keys = [r.get("design") or r["id"] for r in raw]
+    fixed_of = {design_keys[i]: r["fixed_split"] for i, r in enumerate(raw) if r.get("fixed_split")}
+    hashed = sorted({k for k in design_keys if k not in fixed_of})
+    split_of_key = dict(zip(hashed, _assign_splits(hashed, seed, ccfg.get("split_fractions", {})))) if hashed else {}
+    split_of_key.update(fixed_of)
     frac = float(ccfg.get("stylised_fraction", 0.0))
     # The stylised ones: the round(frac * n) characters with the lowest hash of their id,
     # an exact fraction that is stable for the characters already planned; extra copies
@@ -276,10 +414,18 @@ def plan_characters(cfg: dict) -> list[CharacterTask]:
     tasks = []
     for i, r in enumerate(raw):
         sty = i in chosen or (r.get("copy", 0) > 0)
-        tasks.append(CharacterTask(index=i, id=r["id"], kind=r["kind"], split=split_of_key[base_keys[i]],
+        poses = fixed_poses[r["source"]]
+        tasks.append(CharacterTask(index=i, id=r["id"], kind=r["kind"], split=split_of_key[design_keys[i]],
                                    stylise=bool(sty), path=r.get("path"), name=r.get("name"),
-                                   licence=r.get("licence")))
-    return tasks
+                                   licence=r.get("licence"), poses=None if poses == per_char else poses,
+                                   design=r.get("design") if r.get("fixed_split") else None,
+                                   rel_path=r.get("rel_path")))
+    return tasks, info
+
+
+def plan_characters(cfg: dict) -> list[CharacterTask]:
+    """The full, seed-determined list of character tasks (:func:`plan_sources`)."""
+    return plan_sources(cfg)[0]
 
 
 # --------------------------------------------------------------------------------------
@@ -480,7 +626,7 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
     timings["decimate"] += time.perf_counter() - t0
 
     pcfg = cfg["poses"]
-    P = int(pcfg["per_character"])
+    P = int(task.poses) if task.poses is not None else int(pcfg["per_character"])
     R = int(cfg["sdf"]["resolution"])
     margin = cfg["sdf"].get("margin")
     provider = _pose_provider(cfg, task.split)
@@ -543,12 +689,17 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         "clips": np.array(clips),
         "frames": np.array(frames, dtype=np.int32),
         "stylised": np.array(bool(char.stylised)),
+        "source_kind": np.array(task.source_kind),
+        "joint_placed": placed_mask(char),
     }
     summary = {
         "id": task.id,
         "index": task.index,
         "split": task.split,
         "kind": task.kind,
+        "source_kind": task.source_kind,
+        "design": task.design,
+        "rel_path": task.rel_path,
         "source": char.source,
         "licence": char.licence,
         "stylised": bool(char.stylised),
@@ -560,6 +711,18 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         "timings": timings,
     }
     return shard, summary
+
+
+def placed_mask(char) -> np.ndarray:
+    """(22,) bool: the joints a rule placed (not in the asset), which losses and metrics leave
+    out. ``Character.placed`` when the loader sets it, else from ``meta["placed_joints"]``."""
+    placed = getattr(char, "placed", None)
+    if placed is not None:
+        return np.asarray(placed, dtype=bool).reshape(NUM_JOINTS)
+    out = np.zeros(NUM_JOINTS, dtype=bool)
+    for name in (getattr(char, "meta", None) or {}).get("placed_joints") or []:
+        out[JOINT_NAMES.index(name)] = True
+    return out
 
 
 def _jsonable(x):
@@ -602,13 +765,14 @@ def _run_task(args: tuple[CharacterTask, str]) -> dict:
     out_dir = Path(out)
     cfg = _WORKER["cfg"]
     if _shard_path(out_dir, task).exists():  # another build into this folder finished it meanwhile
-        return {"id": task.id, "index": task.index, "split": task.split, "kind": task.kind, "skipped": True}
+        return {"id": task.id, "index": task.index, "split": task.split, "kind": task.kind,
+                "source_kind": task.source_kind, "skipped": True}
     t0 = time.perf_counter()
     try:
         shard, summary = build_character(task, cfg)
     except Exception as e:  # a bad asset is reported in the manifest, the build goes on
         return {"id": task.id, "index": task.index, "split": task.split, "kind": task.kind,
-                "error": f"{type(e).__name__}: {e}"}
+                "source_kind": task.source_kind, "error": f"{type(e).__name__}: {e}"}
     summary["timings"]["total"] = time.perf_counter() - t0
     # The summary goes first: a shard on disk always has its summary, so resuming can
     # skip on the shard alone (a kill between the two writes leaves no shard).
@@ -640,7 +804,9 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
     for p in list(out_dir.glob("*/.*.tmp*")) + list(out_dir.glob(".summaries/.*.tmp*")):
         if not _writer_alive(p):
             p.unlink(missing_ok=True)
-    tasks = plan_characters(cfg)
+    tasks, source_info = plan_sources(cfg)
+    for root in sorted({r for c in source_info for r in c.get("missing_roots", [])}):
+        print(f"build: optional character root not found, built without it: {root}", file=sys.stderr)
     if limit is not None:
         tasks = tasks[: int(limit)]
     todo = [t for t in tasks if not _shard_path(out_dir, t).exists()]
@@ -694,6 +860,7 @@ def write_manifest(cfg: dict, out_dir: Path, tasks: list[CharacterTask], new_res
     sources: dict[str, dict] = {}
     timings: dict[str, float] = {}
     placed = {}
+    by_kind: dict[str, dict] = {}
     for s in summaries:
         c = counts[s["split"]]
         c["characters"] += 1
@@ -702,9 +869,17 @@ def write_manifest(cfg: dict, out_dir: Path, tasks: list[CharacterTask], new_res
         c["stylised_samples"] += s["poses"] * int(s["stylised"])
         clips[s["split"]].update(s["clips"])
         key = s["kind"]
-        src = sources.setdefault(key, {"licences": set(), "characters": 0})
+        src = sources.setdefault(key, {"licences": set(), "characters": 0, "samples": 0,
+                                       "splits": {x: {"characters": 0, "samples": 0} for x in SPLITS}})
         src["characters"] += 1
+        src["samples"] += s["poses"]
+        src["splits"][s["split"]]["characters"] += 1
+        src["splits"][s["split"]]["samples"] += s["poses"]
         src["licences"].add(s["licence"])
+        sk = by_kind.setdefault(s.get("source_kind") or source_kind_of(s["kind"]),
+                                {x: {"characters": [], "samples": 0} for x in SPLITS})
+        sk[s["split"]]["characters"].append(s["id"])
+        sk[s["split"]]["samples"] += s["poses"]
         for k, v in s["timings"].items():
             timings[k] = timings.get(k, 0.0) + float(v)
         pj = (s.get("meta") or {}).get("placed_joints")
@@ -720,13 +895,32 @@ def write_manifest(cfg: dict, out_dir: Path, tasks: list[CharacterTask], new_res
     except Exception as e:  # informative only
         pose_info = {"error": str(e)}
     clean_cfg = {k: v for k, v in cfg.items() if not k.startswith("_")}
+    try:
+        char_sources = plan_sources(cfg)[1]
+    except Exception as e:  # informative only (the plan itself succeeded before the build)
+        char_sources = [{"error": str(e)}]
+    base = cfg.get("_base_dir", ".")
+    missing = {"character_roots": sorted({r for c in char_sources for r in c.get("missing_roots", [])}),
+               "bvh_roots": [str(_resolve(base, r)) for r in (cfg["poses"].get("bvh_roots") or [])
+                             if not _resolve(base, r).exists()],
+               "unlisted_character_files": sorted({f for c in char_sources for f in c.get("unlisted", [])})}
+    kinds = {k: {"splits": {x: {"characters": len(v[x]["characters"]), "samples": v[x]["samples"]} for x in SPLITS},
+                 "samples": sum(v[x]["samples"] for x in SPLITS),
+                 "share_of_samples": sum(v[x]["samples"] for x in SPLITS) / max(total_samples, 1),
+                 "characters": {x: sorted(v[x]["characters"]) for x in SPLITS}}
+             for k, v in sorted(by_kind.items())}
     manifest = {
         "format": "autorig-dataset",
         "builder_version": BUILDER_VERSION,
         "name": cfg.get("name"),
         "config": clean_cfg,
-        "sources": {k: {"characters": v["characters"], "licences": sorted(v["licences"])}
+        "sources": {k: {"characters": v["characters"], "samples": v["samples"], "splits": v["splits"],
+                        "licences": sorted(v["licences"])}
                     for k, v in sorted(sources.items())},
+        # anny bodies vs real (artist-made) characters: what validation and evaluation report apart
+        "source_kinds": kinds,
+        "character_sources": char_sources,
+        "missing": missing,
         "pose_sources": pose_info,
         "counts": counts,
         "total": {"characters": len(summaries), "samples": total_samples, "planned_characters": len(tasks)},

@@ -20,6 +20,35 @@ SHARD_KEYS = (
 )
 
 
+#: Optional keys (shards written before them read as: kind from the id, nothing placed).
+OPTIONAL_KEYS = ("source_kind", "joint_placed")
+
+#: Source kinds validation and evaluation report as separate rows.
+SOURCE_KINDS = ("anny", "real")
+
+
+def source_kind(shard: dict, character: str | None = None) -> str:
+    """``anny`` or ``real`` (artist-made): the shard's ``source_kind``, else from the character
+    id's prefix for older shards (``anny_`` -> anny, ``rig_`` / ``mixamo_`` -> real), else ``unknown``."""
+    if "source_kind" in shard:
+        return str(shard["source_kind"])
+    cid = character if character is not None else (str(shard["character"]) if "character" in shard else "")
+    if cid.startswith("anny_"):
+        return "anny"
+    if cid.startswith(("rig_", "mixamo_")):
+        return "real"
+    return "unknown"
+
+
+def joint_placed(shard: dict) -> np.ndarray:
+    """(22,) bool: joints a rule placed (left out of losses and metrics); all False for older shards."""
+    from autorig.skeleton import NUM_JOINTS
+
+    if "joint_placed" in shard:
+        return np.asarray(shard["joint_placed"], dtype=bool).reshape(NUM_JOINTS)
+    return np.zeros(NUM_JOINTS, dtype=bool)
+
+
 def load_shard(path: str | Path, keys: tuple[str, ...] | list[str] | None = None) -> dict[str, np.ndarray]:
     """All arrays of one shard (or only ``keys``), never unpickling.
 

@@ -233,7 +233,8 @@ def symmetrise_pairs(target: torch.Tensor) -> torch.Tensor:
 
 
 def jointnet_loss(outputs: list[torch.Tensor], joints_hm: torch.Tensor, sigma: float,
-                  integral_weight: float = 0.0, pos_weight: float = 1.0, symmetric_pairs: bool = False) -> JointLoss:
+                  integral_weight: float = 0.0, pos_weight: float = 1.0, symmetric_pairs: bool = False,
+                  joint_mask: torch.Tensor | None = None) -> JointLoss:
     """BCE on every stack against on-the-fly Gaussians, plus an optional soft-argmax
     L1 loss (in heatmap voxels / r, i.e. grid fractions) on every stack.
 
@@ -246,6 +247,8 @@ def jointnet_loss(outputs: list[torch.Tensor], joints_hm: torch.Tensor, sigma: f
             (:func:`symmetrise_pairs`); sides are then assigned when decoding
             (:mod:`autorig.models.joint_decode`). The soft-argmax term needs one peak per
             channel, so it is refused here.
+        joint_mask: optional (B, J), 1 for joints to learn and 0 for joints a rule placed
+            (not in the asset): their channels are left out of both terms (no gradient).
     """
     if symmetric_pairs and integral_weight > 0:
         raise ValueError("the soft-argmax loss needs one peak per heatmap: not with symmetric_pairs")
@@ -255,12 +258,19 @@ def jointnet_loss(outputs: list[torch.Tensor], joints_hm: torch.Tensor, sigma: f
         target = symmetrise_pairs(target)
     bce = outputs[0].new_zeros((), dtype=torch.float32)
     integ = outputs[0].new_zeros((), dtype=torch.float32)
+    # all joints kept: the plain means (bit-identical to training without masks)
+    m = None if joint_mask is None or bool(joint_mask.all()) else joint_mask.to(outputs[0].device, torch.float32)
     for o in outputs:
         o = o.float()
         w = 1.0 + (pos_weight - 1.0) * target if pos_weight != 1.0 else None
-        bce = bce + F.binary_cross_entropy_with_logits(o, target, weight=w)
+        if m is None:
+            bce = bce + F.binary_cross_entropy_with_logits(o, target, weight=w)
+        else:
+            per = F.binary_cross_entropy_with_logits(o, target, weight=w, reduction="none").mean(dim=(2, 3, 4))
+            bce = bce + (per * m).sum() / m.sum().clamp(min=1.0)
         if integral_weight > 0:
-            integ = integ + (soft_argmax(o) - joints_hm).abs().mean() / r
+            d = (soft_argmax(o) - joints_hm).abs()
+            integ = integ + (d.mean() if m is None else (d.mean(-1) * m).sum() / m.sum().clamp(min=1.0)) / r
     n = len(outputs)
     bce, integ = bce / n, integ / n
     return JointLoss(bce + integral_weight * integ, bce, integ)

@@ -84,15 +84,22 @@ class RotLoss:
 
 
 def rotnet_loss(pred_rot: torch.Tensor, gt_rot: torch.Tensor, input_joints: torch.Tensor, gt_bind: torch.Tensor,
-                height: torch.Tensor, bind_weight: float = 1.0) -> RotLoss:
+                height: torch.Tensor, bind_weight: float = 1.0, joint_mask: torch.Tensor | None = None) -> RotLoss:
     """Args:
         pred_rot, gt_rot: (B, 22, 3, 3).
         input_joints: (B, 22, 3) the joints the network saw (perturbed in training).
         gt_bind: (B, 22, 3) ground-truth bind joints placed at the GT posed root.
         height: (B,) character (bind) height in network units (norm_scale).
+        joint_mask: optional (B, 22), 0 for joints a rule placed: left out of both terms.
     """
-    geo = geodesic_angle(pred_rot, gt_rot).mean()
-    bind = bind_pose_error(pred_rot, input_joints, gt_bind, height).mean()
+    geo = geodesic_angle(pred_rot, gt_rot)
+    bind = bind_pose_error(pred_rot, input_joints, gt_bind, height)
+    if joint_mask is None or bool(joint_mask.all()):
+        geo, bind = geo.mean(), bind.mean()
+    else:
+        m = joint_mask.to(geo.device, geo.dtype)
+        n = m.sum().clamp(min=1.0)
+        geo, bind = (geo * m).sum() / n, (bind * m).sum() / n
     return RotLoss(geo + bind_weight * bind, geo, bind)
 
 

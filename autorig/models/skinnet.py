@@ -222,11 +222,36 @@ class SkinNet(nn.Module):
         return torch.log_softmax(logits, dim=-1)
 
 
+def merge_placed_weights(target: torch.Tensor, joint_mask: torch.Tensor) -> torch.Tensor:
+    """(N, 22) weights with each left-out joint's (``joint_mask`` 0) weight moved onto its
+    nearest kept ancestor: a placed toe's weight was the foot's before the rule split it."""
+    t = target.clone()
+    keep = joint_mask.to(torch.bool)
+    for j in range(NUM_JOINTS - 1, 0, -1):  # children before parents: chains collapse upwards
+        drop = ~keep[:, j]
+        if drop.any():
+            moved = torch.where(drop, t[:, j], torch.zeros_like(t[:, j]))
+            t[:, PARENTS[j]] = t[:, PARENTS[j]] + moved
+            t[:, j] = t[:, j] - moved
+    return t
+
+
 def soft_cross_entropy(log_probs: torch.Tensor, target: torch.Tensor, batch: torch.Tensor | None = None,
-                       num_graphs: int | None = None) -> torch.Tensor:
+                       num_graphs: int | None = None, joint_mask: torch.Tensor | None = None) -> torch.Tensor:
     """-sum_j w_j log p_j per vertex, averaged per mesh then over meshes (so a big mesh
-    does not outweigh a small one)."""
-    per_vertex = -(target * log_probs).sum(-1)
+    does not outweigh a small one).
+
+    ``joint_mask`` (N, 22) per vertex, 0 for joints a rule placed: the prediction is
+    renormalised over the kept joints and the target's placed weight merged into the
+    parent (:func:`merge_placed_weights`), so the placed joints' outputs get no gradient.
+    """
+    if joint_mask is not None and not bool(joint_mask.all()):
+        keep = joint_mask.to(log_probs.device, torch.bool)
+        lp = log_probs.masked_fill(~keep, float("-inf"))
+        lp = (lp - torch.logsumexp(lp, dim=-1, keepdim=True)).masked_fill(~keep, 0.0)
+        per_vertex = -(merge_placed_weights(target, keep) * lp).sum(-1)
+    else:
+        per_vertex = -(target * log_probs).sum(-1)
     if batch is None:
         return per_vertex.mean()
     n = num_graphs if num_graphs is not None else int(batch.max()) + 1

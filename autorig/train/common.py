@@ -148,3 +148,35 @@ def save_last_and_best(out_dir: Path, *, net, model, opt, sched, scaler, step, e
     if metric is not None and new_best == float(metric) and (best is None or metric < best):
         save_checkpoint(Path(out_dir) / "best.pt", state)
     return new_best
+
+
+#: The source kinds every validation reports as its own rows (``val/<kind>/<metric>``), always
+#: both, NaN when the split has none, so the CSV header and the summed keys are fixed.
+REPORT_KINDS = ("anny", "real")
+
+
+def kind_masks(kinds) -> dict[str, "np.ndarray"]:
+    """Per reported kind, a (B,) bool mask over a batch's ``kind`` codes (autorig.train.datasets.KIND_NAMES)."""
+    import numpy as np
+
+    from .datasets import KIND_NAMES
+
+    k = np.asarray(kinds.cpu() if hasattr(kinds, "cpu") else kinds).reshape(-1)
+    return {name: k == KIND_NAMES.index(name) for name in REPORT_KINDS}
+
+
+def kind_rows(sums: dict, prefix: str, metrics: dict[str, str]) -> dict[str, float]:
+    """``{prefix}/{kind}/{metric}`` = sums[f"{kind}/{key}"] / sums[f"{kind}/n"] for every kind,
+    plus ``{prefix}/kind_mean/{metric}``, the mean over the kinds present (so a small real
+    set weighs as much as the anny bodies when a run selects on it)."""
+    out: dict[str, float] = {}
+    for m, key in metrics.items():
+        vals = []
+        for kind in REPORT_KINDS:
+            n = sums.get(f"{kind}/n", 0.0)
+            v = sums[f"{kind}/{key}"] / n if n > 0 else float("nan")
+            out[f"{prefix}/{kind}/{m}"] = v
+            if n > 0:
+                vals.append(v)
+        out[f"{prefix}/kind_mean/{m}"] = sum(vals) / len(vals) if vals else float("nan")
+    return out

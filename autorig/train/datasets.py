@@ -36,6 +36,9 @@ _FLIP = np.asarray(FLIP_PERMUTATION)
 _BONE_FLIP = np.asarray(BONE_FLIP_PERMUTATION)
 _MIRROR = np.diag([-1.0, 1.0, 1.0])
 
+#: Source kinds by item code (``item["kind"]``): validation reports each as its own rows.
+KIND_NAMES = ("anny", "real", "unknown")
+
 
 def read_shard(path: str | Path, keys=None) -> dict[str, np.ndarray]:
     """The data package's reference reader (never unpickles); only ``keys`` when given."""
@@ -95,15 +98,22 @@ class _ShardDataset(Dataset):
 
     def __init__(self, shards: list[Path], seed: int = 0, augment: bool = False, max_poses: int | None = None):
         self.seed, self.augment, self.epoch = int(seed), bool(augment), 0
+        from autorig.data.dataset import joint_placed, source_kind
+
         self.index: list[tuple[int, int]] = []
         self.characters: list[str] = []
+        self.kinds: list[int] = []  # per shard, an index into KIND_NAMES
+        self.joint_masks: list[np.ndarray] = []  # per shard (22,) float32: 0 where a rule placed the joint
         for s, path in enumerate(shards):
-            d = read_shard(path, self.KEYS + ("joints", "character"))
+            d = read_shard(path, self.KEYS + ("joints", "character", "source_kind", "joint_placed"))
             P = int(d["joints"].shape[0])
             if max_poses is not None:
                 P = min(P, int(max_poses))
             self._keep(d, P)
             self.characters.append(str(d["character"]) if "character" in d else Path(path).stem)
+            kind = source_kind(d, self.characters[-1])
+            self.kinds.append(KIND_NAMES.index(kind) if kind in KIND_NAMES else len(KIND_NAMES) - 1)
+            self.joint_masks.append((~joint_placed(d)).astype(np.float32))
             self.index.extend((s, p) for p in range(P))
 
     def _keep(self, d: dict, P: int) -> None:
@@ -111,6 +121,9 @@ class _ShardDataset(Dataset):
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
+
+    def kind_of(self, s: int) -> np.int64:
+        return np.int64(self.kinds[s])
 
     def rng(self, i: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, self.epoch, int(i)])
@@ -170,11 +183,13 @@ class JointNetDataset(_ShardDataset):
             vs = vs * R0 / R
         spec = GridSpec(origin=origin, voxel_size=vs, resolution=R)
         joints = self.joints[s][p]
+        mask = self.joint_masks[s]
         if self.augment:
             rng = self.rng(i)
             jidx = np.asarray(spec.world_to_grid(joints), dtype=np.float64)
             if rng.random() < self.flip_prob:
                 sdf, jidx = flip_sample(sdf, jidx)
+                mask = mask[_FLIP]
             if self.yaw90:
                 sdf, jidx = yaw90_sample(sdf, jidx, int(rng.integers(4)))
             joints = np.asarray(spec.grid_to_world(jidx), dtype=np.float64)
@@ -187,6 +202,8 @@ class JointNetDataset(_ShardDataset):
             "origin": origin.astype(np.float32),
             "voxel_size": np.float32(vs),
             "height": np.float32(self.height[s][p]),
+            "joint_mask": mask,
+            "kind": self.kind_of(s),
         }
 
 
@@ -224,6 +241,7 @@ class RotNetDataset(_ShardDataset):
         s, p = self.index[i]
         j, R, h = self.joints[s][p].copy(), self.rot[s][p].copy(), float(self.height[s][p])
         jin = j.copy()
+        mask = self.joint_masks[s]
         rng = self.rng(i)
         if not self.augment and self.noise_std > 0:
             # evaluation: a fixed noise level, deterministic per sample (rng does not use the epoch here)
@@ -238,12 +256,14 @@ class RotNetDataset(_ShardDataset):
             if rng.random() < self.flip_prob:
                 j, jin = (j @ _MIRROR)[_FLIP], (jin @ _MIRROR)[_FLIP]
                 R = (_MIRROR @ R @ _MIRROR)[_FLIP]
+                mask = mask[_FLIP]
             if self.yaw:
                 Y = _yaw(rng.uniform(0.0, 2 * math.pi))
                 j, jin = j @ Y.T, jin @ Y.T
                 R = Y @ R
         return {"joints_in": jin.astype(np.float32), "joints": j.astype(np.float32),
-                "rotations": R.astype(np.float32), "height": np.float32(h)}
+                "rotations": R.astype(np.float32), "height": np.float32(h), "joint_mask": mask,
+                "kind": self.kind_of(s)}
 
 
 # ----------------------------------------------------------------------------- SkinNet
@@ -298,6 +318,7 @@ class SkinNetDataset(_ShardDataset):
         bd = self.bd[s][p].astype(np.float32)
         j = self.joints[s][p].copy()
         w = self.weights[s]
+        mask = self.joint_masks[s]
         rng = self.rng(i)
         # Perturbed joints apply with or without augmentation: a validation set built with
         # perturb_prob=1 measures SkinNet on features from imperfect (predicted-like) joints.
@@ -308,6 +329,7 @@ class SkinNetDataset(_ShardDataset):
             if rng.random() < self.flip_prob:
                 v, j = v @ _MIRROR, (j @ _MIRROR)[_FLIP]
                 bd, w = bd[:, _BONE_FLIP], w[:, _FLIP]
+                mask = mask[_FLIP]
             if self.yaw:
                 Y = _yaw(rng.uniform(0.0, 2 * math.pi))
                 v, j = v @ Y.T, j @ Y.T
@@ -317,6 +339,8 @@ class SkinNetDataset(_ShardDataset):
             "knn_nbr": knn_neighbours(v, self.knn),
             "v_weights": np.ascontiguousarray(w, dtype=np.float32),
             "height": np.float32(self.height[s][p]),
+            "joint_mask": mask,
+            "kind": self.kind_of(s),
         }
 
 
