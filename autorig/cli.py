@@ -14,7 +14,7 @@ import sys
 from autorig.errors import AutorigError
 
 #: Subcommand modules under ``autorig.commands``, in menu order.
-COMMANDS: tuple[str, ...] = ("info", "pose", "rig", "demo", "animate")
+COMMANDS: tuple[str, ...] = ("info", "pose", "rig", "demo", "animate", "view")
 
 
 def _available_commands() -> list:

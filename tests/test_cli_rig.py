@@ -54,6 +54,7 @@ def test_writes_every_output(rigged):
                             "report.json"])
     assert not [x for x in out.parent.iterdir() if x.name.startswith(".out.")]
     assert "wrote" in p.stdout and "total" in p.stdout
+    assert p.stdout.strip().splitlines()[-1] == f"view it: autorig view {out}"  # the way to look at it
     assert (out / "preview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / "preview.png").stat().st_size > 20000
 
 

@@ -65,7 +65,18 @@ def run(args) -> int:
     print(f"animated {info['rig']} with {info['motion']}: {info['frames']} frames at {info['fps']:.1f} fps")
     print("wrote " + ", ".join(info["written"]))
     print("time: " + ", ".join(f"{k} {v:.2f}s" for k, v in info["timings"].items()))
+    print(f"view it: {_view_line(Path(args.output))}")
     return 0
+
+
+def _view_line(output: Path) -> str:
+    """The ``autorig view`` command for an animated GLB: its folder when the rig is there too
+    (the viewer then offers this clip beside ``input_pose``), else the file itself."""
+    from autorig.commands.view import view_command
+    from autorig.viewer.server import MAIN_MODEL
+
+    folder = output.parent
+    return view_command(folder if (folder / MAIN_MODEL).is_file() else output)
 
 
 def _load_rig(path: Path):

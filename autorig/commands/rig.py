@@ -121,6 +121,10 @@ def run(args) -> int:
     for w in result.warnings:
         print(f"autorig: warning: {w}", file=sys.stderr)
     print(summary(result, written, Path(args.output)))
+    if "glb" in formats:
+        from autorig.commands.view import view_command
+
+        print(f"view it: {view_command(args.output)}")
     return 0
 
 
@@ -209,12 +213,23 @@ def input_pose_animation(result) -> dict:
 
 def write_glb(result, path: Path) -> None:
     from autorig.io.gltf import write_rigged_glb
+    from autorig.io.materials import look_normals
 
+    # The input's primitives, UVs, colours, materials and textures (result.look) are kept.
     write_rigged_glb(path, result.unposed_verts, result.faces, result.weights, result.bind_joints,
-                     animations=[input_pose_animation(result)])
+                     animations=[input_pose_animation(result)], look=getattr(result, "look", None),
+                     normals=look_normals(result))
 
 
 def write_obj(result, path: Path) -> None:
+    look = getattr(result, "look", None)
+    if look is not None and not look.is_plain:
+        from autorig.io.exchange import write_obj_with_look
+
+        # With an .mtl and the textures beside it.
+        write_obj_with_look(path, result.unposed_verts, result.faces, look,
+                            "autorig unposed T-pose mesh (file units, Y up)")
+        return
     write_obj_arrays(path, result.unposed_verts, result.faces, "autorig unposed T-pose mesh (file units, Y up)")
 
 

@@ -1,0 +1,167 @@
+"""A small HTTP server for the viewer page and one output folder.
+
+URL layout (everything relative, so the page works behind any prefix):
+
+==================  ========================================================
+``/``               the page (``static/index.html``)
+``/static/...``     the page's scripts and the vendored three.js modules
+``/manifest.json``  which model to show and which files hold more clips;
+                    read from the folder on every request, so a clip that
+                    ``autorig animate`` writes later appears on reload
+``/files/NAME``     a file of the output folder (a GLB and its sidecars)
+==================  ========================================================
+
+Only files inside the static folder and the output folder are served; ``..`` and
+links that lead outside either are refused.
+"""
+from __future__ import annotations
+
+import json
+import mimetypes
+import threading
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from urllib.parse import unquote, urlsplit
+
+from autorig.errors import InputError
+
+STATIC = Path(__file__).resolve().parent / "static"
+#: The model ``autorig rig`` writes; shown when the folder has it.
+MAIN_MODEL = "rigged.glb"
+MODEL_SUFFIXES = (".glb", ".gltf")
+
+# Module scripts are refused by browsers unless served as JavaScript; the system's
+# mimetypes table does not always know .glb or .mjs.
+_TYPES = {".js": "text/javascript", ".mjs": "text/javascript", ".html": "text/html; charset=utf-8",
+          ".json": "application/json", ".glb": "model/gltf-binary", ".gltf": "model/gltf+json",
+          ".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".bin": "application/octet-stream",
+          ".css": "text/css", ".md": "text/plain; charset=utf-8"}
+
+
+def resolve_target(path: str | Path) -> tuple[Path, str]:
+    """``(folder, main model file name)`` for a folder or a model file; raises InputError."""
+    p = Path(path)
+    if p.is_file():
+        if p.suffix.lower() not in MODEL_SUFFIXES:
+            raise InputError(f"{p}: not a .glb or .gltf file (give an autorig output folder or a rigged GLB)")
+        return p.resolve().parent, p.name
+    if not p.exists():
+        raise InputError(f"{p}: no such folder")
+    if not p.is_dir():
+        raise InputError(f"{p}: not a folder")
+    if (p / MAIN_MODEL).is_file():
+        return p.resolve(), MAIN_MODEL
+    models = list_models(p)
+    if not models:
+        raise InputError(f"{p}: no {MAIN_MODEL} (nor any other .glb) in the folder; run autorig rig first")
+    return p.resolve(), models[0]
+
+
+def list_models(folder: Path) -> list[str]:
+    """Model file names directly in ``folder``, sorted (hidden and temporary ones skipped)."""
+    return sorted(f.name for f in Path(folder).iterdir()
+                  if f.is_file() and f.suffix.lower() in MODEL_SUFFIXES and not f.name.startswith("."))
+
+
+def manifest(folder: Path, main: str) -> dict:
+    """What the page loads: the main model, the other models (for their clips), and facts from report.json."""
+    folder = Path(folder)
+    out = {"title": folder.name, "main": main, "clip_files": [m for m in list_models(folder) if m != main]}
+    report = folder / "report.json"
+    if report.is_file():
+        try:
+            r = json.loads(report.read_text())
+            out["report"] = {"input": r.get("input"), "vertices": (r.get("mesh") or {}).get("vertices"),
+                             "warnings": len(r.get("warnings") or [])}
+        except (OSError, ValueError, AttributeError):
+            pass  # the viewer does without the report's facts
+    return out
+
+
+def _inside(root: Path, rel: str) -> Path | None:
+    """``root / rel`` when it is a file that stays inside ``root`` after resolving links."""
+    try:
+        p = (root / rel).resolve()
+        p.relative_to(root.resolve())
+    except (ValueError, OSError):
+        return None
+    return p if p.is_file() else None
+
+
+class _Handler(BaseHTTPRequestHandler):
+    server_version = "autorig-view"
+    # Set on the subclass made by make_server.
+    folder: Path
+    main: str
+
+    def do_GET(self) -> None:  # noqa: N802 - http.server's naming
+        self._serve(body=True)
+
+    def do_HEAD(self) -> None:  # noqa: N802
+        self._serve(body=False)
+
+    def _serve(self, body: bool) -> None:
+        path = unquote(urlsplit(self.path).path)
+        if path in ("/", "/index.html"):
+            return self._file(STATIC / "index.html", body)
+        if path == "/manifest.json":
+            data = json.dumps(manifest(self.folder, self.main)).encode()
+            return self._bytes(data, _TYPES[".json"], body)
+        if path == "/favicon.ico":
+            self.send_response(HTTPStatus.NO_CONTENT)
+            self.end_headers()
+            return None
+        for prefix, root in (("/static/", STATIC), ("/files/", self.folder)):
+            if path.startswith(prefix):
+                f = _inside(root, path[len(prefix):])
+                if f is not None:
+                    return self._file(f, body)
+        self.send_error(HTTPStatus.NOT_FOUND)
+        return None
+
+    def _file(self, f: Path, body: bool) -> None:
+        try:
+            data = f.read_bytes()
+        except OSError:
+            self.send_error(HTTPStatus.NOT_FOUND)
+            return
+        ctype = _TYPES.get(f.suffix.lower()) or mimetypes.guess_type(f.name)[0] or "application/octet-stream"
+        self._bytes(data, ctype, body)
+
+    def _bytes(self, data: bytes, ctype: str, body: bool) -> None:
+        self.send_response(HTTPStatus.OK)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(data)))
+        # The folder changes under the viewer (a rerun, a new clip): never serve stale files.
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        if body:
+            try:
+                self.wfile.write(data)
+            except (BrokenPipeError, ConnectionResetError):
+                pass  # the browser went away mid-file: nothing to tell anyone
+
+    def log_message(self, format, *args) -> None:  # noqa: A002 - the base class's signature
+        pass  # one line per request would bury the URL the user needs
+
+
+def make_server(folder: str | Path, main: str = MAIN_MODEL, host: str = "127.0.0.1",
+                port: int = 0) -> ThreadingHTTPServer:
+    """A server for ``folder`` bound to ``host:port`` (0: a free port); call ``serve_forever``."""
+    handler = type("Handler", (_Handler,), {"folder": Path(folder).resolve(), "main": str(main)})
+    srv = ThreadingHTTPServer((host, int(port)), handler)
+    srv.daemon_threads = True
+    return srv
+
+
+def url_of(srv: ThreadingHTTPServer) -> str:
+    host, port = srv.server_address[:2]
+    return f"http://{host}:{port}/"
+
+
+def serve_in_thread(folder: str | Path, main: str = MAIN_MODEL) -> tuple[ThreadingHTTPServer, str]:
+    """Start a server on a free port in a daemon thread; returns it (``shutdown()`` stops it) and its URL."""
+    srv = make_server(folder, main)
+    threading.Thread(target=srv.serve_forever, daemon=True).start()
+    return srv, url_of(srv)

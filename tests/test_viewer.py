@@ -1,0 +1,454 @@
+"""``autorig view``: the server, and the page in a real browser (headless Chromium).
+
+The browser test rigs the demo character (shipped weights), adds a clip with
+``autorig animate`` (a BVH written here: a wave of the left arm), serves the folder
+with ``autorig view --no-browser`` and drives Chromium over the DevTools protocol:
+no console errors, a canvas with the character drawn, two clip times that give
+different pictures, and the T-pose, input pose and weight views. Screenshots are
+kept in ``$AUTORIG_TEST_ARTEFACTS`` (default: ``<tmp>/autorig-test-artefacts``).
+
+Chromium comes from Debian's ``chromium`` package (``.ci/run`` installs it where it
+can); the browser tests skip where no Chromium is found (``$AUTORIG_CHROMIUM``
+names one explicitly). The DevTools client is a minimal stdlib websocket client
+below, so the test extra needs no websocket package.
+"""
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import numpy as np
+import pytest
+
+from _rig_helpers import REPO
+
+BACKGROUND = (0x1F, 0x23, 0x2A)  # viewer.js BACKGROUND
+
+
+def _env():
+    return dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
+
+
+def _cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "autorig", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env=_env(), timeout=600)
+
+
+def _chromium() -> str | None:
+    for name in (os.environ.get("AUTORIG_CHROMIUM"), "chromium", "chromium-browser", "google-chrome",
+                 "google-chrome-stable"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def _artefacts() -> Path:
+    d = Path(os.environ.get("AUTORIG_TEST_ARTEFACTS", Path(tempfile.gettempdir()) / "autorig-test-artefacts"))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+# ----------------------------------------------------------------------------------
+# A folder to view, and the server
+# ----------------------------------------------------------------------------------
+
+
+def _wave_bvh(path: Path, bind_joints: np.ndarray, root: np.ndarray, frames: int = 30) -> Path:
+    """A 1-second clip on the 22-joint skeleton: the left arm swings down and up."""
+    from autorig.geometry.rotations import axis_rotation
+    from autorig.io.bvh import write_bvh_22
+    from autorig.skeleton import JOINT_INDEX
+
+    local = np.tile(np.eye(3), (frames, 22, 1, 1))
+    ang = np.radians(70.0) * np.sin(np.linspace(0, np.pi, frames))
+    local[:, JOINT_INDEX["LeftArm"]] = axis_rotation("Z", ang)
+    local[:, JOINT_INDEX["LeftForeArm"]] = axis_rotation("Y", 0.5 * ang)
+    write_bvh_22(path, bind_joints, local, np.tile(root, (frames, 1)), fps=30.0)
+    return path
+
+
+@pytest.fixture(scope="module")
+def rig_folder(tmp_path_factory):
+    d = tmp_path_factory.mktemp("view")
+    out = d / "demo"
+    p = _cli("demo", "--character", "procedural", "-o", out, "--no-preview")
+    assert p.returncode == 0, p.stderr
+    z = np.load(out / "weights.npz")
+    bvh = _wave_bvh(d / "wave.bvh", z["bind_joints"], z["bind_joints"][0])
+    p = _cli("animate", out / "rigged.glb", bvh, "-o", out / "wave.glb")
+    assert p.returncode == 0, p.stderr
+    assert f"autorig view {out}" in p.stdout  # animate's last line tells how to see it
+    return out
+
+
+class _ViewProcess:
+    """``autorig view --no-browser`` in a child process; ``url`` from its first line."""
+
+    def __init__(self, folder: Path):
+        self.p = subprocess.Popen([sys.executable, "-m", "autorig", "view", str(folder), "--no-browser"],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+        line = self.p.stdout.readline()
+        assert " at http://127.0.0.1:" in line, (line, self.p.stderr.read() if self.p.poll() is not None else "")
+        self.url = line.split(" at ", 1)[1].split()[0]
+
+    def stop(self) -> tuple[int, str, str]:
+        self.p.send_signal(signal.SIGINT)
+        out, err = self.p.communicate(timeout=20)
+        return self.p.returncode, out, err
+
+
+@pytest.fixture(scope="module")
+def server(rig_folder):
+    v = _ViewProcess(rig_folder)
+    yield v
+    if v.p.poll() is None:
+        v.stop()
+
+
+def _get(url: str) -> tuple[int, str, bytes]:
+    try:
+        with urllib.request.urlopen(url, timeout=10) as r:
+            return r.status, r.headers.get("Content-Type", ""), r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, "", b""
+
+
+# ----------------------------------------------------------------------------------
+# Server and command (no browser needed)
+# ----------------------------------------------------------------------------------
+
+
+def test_server_serves_page_modules_and_folder(server, rig_folder):
+    st, ctype, body = _get(server.url)
+    assert st == 200 and "text/html" in ctype and b"importmap" in body
+    assert b"https://" not in body and b"http://" not in body  # nothing from the network at run time
+    st, ctype, body = _get(server.url + "static/three/three.module.js")
+    assert st == 200 and ctype.startswith("text/javascript") and b"three.core.js" in body
+    man = json.loads(_get(server.url + "manifest.json")[2])
+    assert man["main"] == "rigged.glb" and man["clip_files"] == ["wave.glb"]
+    st, ctype, body = _get(server.url + "files/rigged.glb")
+    assert st == 200 and body == (rig_folder / "rigged.glb").read_bytes()
+    for bad in ("files/../../etc/passwd", "files/%2e%2e/%2e%2e/etc/passwd", "static/../server.py", "nothing"):
+        assert _get(server.url + bad)[0] == 404, bad
+
+
+def test_every_module_the_page_imports_is_vendored():
+    """Walk the import graph from viewer.js through the import map: every file exists."""
+    import re
+
+    static = REPO / "autorig" / "viewer" / "static"
+    imap = json.loads(re.search(r'<script type="importmap">(.*?)</script>', (static / "index.html").read_text(),
+                                re.S).group(1))["imports"]
+    todo, seen = [static / "viewer.js"], set()
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        assert f.is_file(), f
+        seen.add(f)
+        for spec in re.findall(r"""(?:^|\n)\s*(?:import|export)\s[^;]*?from\s*['"]([^'"]+)['"]""", f.read_text()):
+            if spec.startswith("."):
+                todo.append((f.parent / spec).resolve())
+            else:
+                key = spec if spec in imap else next(k for k in imap if k.endswith("/") and spec.startswith(k))
+                url = imap[key] + spec[len(key):]  # relative to the page, served at /; static/ is this folder
+                assert url.startswith("./static/"), url
+                todo.append((static / url[len("./static/"):]).resolve())
+    names = {p.name for p in seen}
+    assert {"viewer.js", "three.module.js", "three.core.js", "GLTFLoader.js", "OrbitControls.js"} <= names
+    assert (static / "three" / "LICENSE").read_text().startswith("The MIT License")
+    size = sum(p.stat().st_size for p in (static / "three").rglob("*") if p.is_file())
+    assert size < 4 << 20, f"vendored three.js is {size / 2**20:.1f} MiB"
+
+
+def test_view_exits_cleanly_on_ctrl_c(rig_folder):
+    v = _ViewProcess(rig_folder)
+    assert _get(v.url)[0] == 200
+    rc, out, err = v.stop()
+    assert rc == 0 and "Traceback" not in err and "stopped" in out
+
+
+@pytest.mark.parametrize("case", ["missing", "empty", "not_model"])
+def test_view_bad_input_is_one_line(tmp_path, case):
+    target = {"missing": tmp_path / "nope", "empty": tmp_path, "not_model": tmp_path / "x.txt"}[case]
+    if case == "not_model":
+        target.write_text("hello")
+    p = _cli("view", target, "--no-browser")
+    assert p.returncode == 1
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+    assert p.stderr.startswith("autorig view: error:")
+
+
+# ----------------------------------------------------------------------------------
+# The page in Chromium
+# ----------------------------------------------------------------------------------
+
+
+class _WebSocket:
+    """The client side of RFC 6455, as much as the DevTools protocol needs (text frames)."""
+
+    def __init__(self, url: str, timeout: float = 60.0):
+        u = urlsplit(url)
+        self.sock = socket.create_connection((u.hostname, u.port), timeout=timeout)
+        key = base64.b64encode(os.urandom(16)).decode()
+        self.sock.sendall((f"GET {u.path} HTTP/1.1\r\nHost: {u.hostname}:{u.port}\r\nUpgrade: websocket\r\n"
+                           f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n")
+                          .encode())
+        head = b""
+        while b"\r\n\r\n" not in head:
+            chunk = self.sock.recv(4096)
+            if not chunk:
+                raise ConnectionError("websocket handshake: connection closed")
+            head += chunk
+        head, self.buf = head.split(b"\r\n\r\n", 1)
+        if b" 101 " not in head.split(b"\r\n", 1)[0]:
+            raise ConnectionError(f"websocket handshake refused: {head[:200]!r}")
+
+    def _exact(self, n: int) -> bytes:
+        while len(self.buf) < n:
+            chunk = self.sock.recv(1 << 20)
+            if not chunk:
+                raise ConnectionError("websocket closed")
+            self.buf += chunk
+        out, self.buf = self.buf[:n], self.buf[n:]
+        return out
+
+    def send(self, text: str) -> None:
+        data = text.encode()
+        n = len(data)
+        head = bytearray([0x81])
+        if n < 126:
+            head.append(0x80 | n)
+        elif n < 1 << 16:
+            head += bytes([0x80 | 126]) + struct.pack(">H", n)
+        else:
+            head += bytes([0x80 | 127]) + struct.pack(">Q", n)
+        mask = os.urandom(4)
+        masked = (np.frombuffer(data, np.uint8) ^ np.resize(np.frombuffer(mask, np.uint8), n)).tobytes()
+        self.sock.sendall(bytes(head) + mask + masked)
+
+    def recv(self) -> str:
+        parts = []
+        while True:
+            b0, b1 = self._exact(2)
+            n = b1 & 0x7F
+            if n == 126:
+                n = struct.unpack(">H", self._exact(2))[0]
+            elif n == 127:
+                n = struct.unpack(">Q", self._exact(8))[0]
+            payload = self._exact(n)
+            op = b0 & 0x0F
+            if op == 0x8:
+                raise ConnectionError("websocket closed by the browser")
+            if op == 0x9:  # ping: answer, keep reading
+                self.sock.sendall(bytes([0x8A, 0x80 | len(payload)]) + b"\0\0\0\0" + payload)
+                continue
+            if op in (0x0, 0x1, 0x2):
+                parts.append(payload)
+                if b0 & 0x80:
+                    return b"".join(parts).decode()
+
+    def close(self) -> None:
+        try:
+            self.sock.close()
+        except OSError:
+            pass
+
+
+class _Browser:
+    """Headless Chromium with one page, driven over the DevTools protocol."""
+
+    def __init__(self, exe: str, width: int = 960, height: int = 720):
+        self.profile = tempfile.mkdtemp(prefix="autorig-chromium-")
+        # The flags keep Chromium off the network (this machine has none) and give it a
+        # software WebGL (SwiftShader) where there is no GPU.
+        self.proc = subprocess.Popen(
+            [exe, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+             "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update",
+             "--disable-sync", "--disable-extensions", "--disable-default-apps", "--mute-audio",
+             f"--user-data-dir={self.profile}", f"--window-size={width},{height}", "--remote-debugging-port=0",
+             "--remote-allow-origins=*", "about:blank"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        port_file = Path(self.profile) / "DevToolsActivePort"
+        t0 = time.monotonic()
+        while not (port_file.is_file() and port_file.read_text().strip()):
+            if self.proc.poll() is not None or time.monotonic() - t0 > 60:
+                self.close()
+                raise RuntimeError("chromium did not start its DevTools endpoint")
+            time.sleep(0.1)
+        port = int(port_file.read_text().split()[0])
+        targets = []
+        while not [t for t in targets if t.get("type") == "page"]:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
+                targets = json.loads(r.read())
+            time.sleep(0.1)
+        page = next(t for t in targets if t.get("type") == "page")
+        self.ws = _WebSocket(page["webSocketDebuggerUrl"])
+        self.next_id = 0
+        self.console: list[str] = []  # errors: console.error, uncaught exceptions, failed loads
+        for m in ("Runtime.enable", "Log.enable", "Page.enable"):
+            self.call(m)
+
+    def _event(self, msg: dict) -> None:
+        m, p = msg.get("method"), msg.get("params", {})
+        if m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert"):
+            self.console.append("console.error: " + " ".join(str(a.get("value", a.get("description", "")))
+                                                             for a in p.get("args", [])))
+        elif m == "Runtime.exceptionThrown":
+            d = p.get("exceptionDetails", {})
+            self.console.append("exception: " + str(d.get("exception", {}).get("description") or d.get("text")))
+        elif m == "Log.entryAdded" and p.get("entry", {}).get("level") == "error":
+            e = p["entry"]
+            self.console.append(f"log: {e.get('text')} {e.get('url', '')}")
+
+    def call(self, method: str, **params) -> dict:
+        self.next_id += 1
+        mid = self.next_id
+        self.ws.send(json.dumps({"id": mid, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self.ws.recv())
+            if msg.get("id") == mid:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                return msg.get("result", {})
+            self._event(msg)
+
+    def js(self, expr: str):
+        r = self.call("Runtime.evaluate", expression=expr, returnByValue=True, awaitPromise=True)
+        if "exceptionDetails" in r:
+            raise RuntimeError(f"{expr}: {r['exceptionDetails'].get('exception', {}).get('description')}")
+        return r.get("result", {}).get("value")
+
+    def wait_for(self, expr: str, timeout: float = 90.0):
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            v = self.js(expr)
+            if v:
+                return v
+            time.sleep(0.2)
+        raise TimeoutError(f"{expr} still false after {timeout:.0f} s; console: {self.console}")
+
+    def screenshot(self) -> np.ndarray:
+        """(H, W, 3) uint8 of the page."""
+        from PIL import Image
+
+        data = base64.b64decode(self.call("Page.captureScreenshot", format="png")["data"])
+        return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+
+    def close(self) -> None:
+        if getattr(self, "ws", None):
+            self.ws.close()
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        shutil.rmtree(self.profile, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def page(server):
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("no Chromium here (Debian: apt-get install chromium; or set AUTORIG_CHROMIUM)")
+    b = _Browser(exe)
+    try:
+        b.call("Page.navigate", url=server.url)
+        b.wait_for("window.autorigViewer && (window.autorigViewer.ready || window.autorigViewer.error)")
+        yield b
+    finally:
+        b.close()
+
+
+def _save(img: np.ndarray, name: str) -> Path:
+    from PIL import Image
+
+    p = _artefacts() / name
+    Image.fromarray(img).save(p)
+    return p
+
+
+def _drawn(img: np.ndarray) -> np.ndarray:
+    """Mask of pixels that are not the background (the bar and the info line excluded by the caller)."""
+    return np.abs(img.astype(int) - np.array(BACKGROUND)).sum(-1) > 30
+
+
+def _canvas_rows(img: np.ndarray) -> np.ndarray:
+    # The control bar covers the top ~40 px and the info line the bottom ~30 px.
+    return img[60:-40]
+
+
+def test_page_loads_without_console_errors(page):
+    assert page.js("window.autorigViewer.error") is None
+    assert page.js("window.autorigViewer.ready") is True
+    assert page.js("window.autorigViewer.clips") == ["input_pose", "wave"]
+    assert len(page.js("window.autorigViewer.joints")) == 22
+    assert page.js("document.querySelector('canvas') !== null")
+    assert page.console == []
+
+
+def test_canvas_shows_the_character(page):
+    page.js("window.autorigViewer.setMode('input')")
+    img = page.screenshot()
+    _save(img, "viewer-input-pose.png")
+    frac = _drawn(_canvas_rows(img)).mean()
+    # The character, its skeleton and the grid cover part of the view, not all of it.
+    assert 0.03 < frac < 0.8, frac
+    page.js("window.autorigViewer.showSkeleton(false)")
+    no_skel = page.screenshot()
+    page.js("window.autorigViewer.showSkeleton(true)")
+    # The skeleton overlay is drawn: hiding it changes pixels.
+    assert (np.abs(no_skel.astype(int) - img.astype(int)).sum(-1) > 30).sum() > 200
+    assert page.console == []
+
+
+def test_clip_times_give_different_pictures(page):
+    page.js("window.autorigViewer.selectClip('wave')")
+    d = page.js("window.autorigViewer.duration()")
+    assert d > 0.5
+    page.js("window.autorigViewer.setTime(0)")
+    a = page.screenshot()
+    page.js(f"window.autorigViewer.setTime({d / 2})")
+    b = page.screenshot()
+    _save(a, "viewer-wave-t0.png")
+    _save(b, "viewer-wave-mid.png")
+    changed = (np.abs(a.astype(int) - b.astype(int)).sum(-1) > 30).mean()
+    assert changed > 0.002, changed
+    page.js("window.autorigViewer.setTime(0)")
+    again = page.screenshot()
+    # The same time gives the same picture (the bar's widgets may repaint by a grey level).
+    np.testing.assert_array_equal(_canvas_rows(again), _canvas_rows(a))
+    assert page.console == []
+
+
+def test_tpose_and_weight_views(page):
+    page.js("window.autorigViewer.setMode('input')")
+    posed = page.screenshot()
+    page.js("window.autorigViewer.setMode('tpose')")
+    tpose = page.screenshot()
+    _save(tpose, "viewer-tpose.png")
+    assert (np.abs(posed.astype(int) - tpose.astype(int)).sum(-1) > 30).mean() > 0.005
+    page.js("window.autorigViewer.setWeightJoint('LeftArm')")
+    w = page.screenshot()
+    _save(w, "viewer-weights-LeftArm.png")
+    # Red-dominant pixels appear where LeftArm has weight (the grey material has none).
+    red = (w[..., 0].astype(int) - w[..., 2].astype(int) > 80).sum()
+    assert red > 200, red
+    page.js("window.autorigViewer.setWeightJoint('')")
+    assert page.console == []
