@@ -11,7 +11,9 @@ programs (RigNet ``{id}_rig.txt`` or Pinocchio ``{id}/skeleton.out`` +
 ``attachment.out``), in the frame of the meshes ``--export-meshes`` writes.
 
 Writes OUTDIR/per_sample.csv, per_character.csv, per_joint.csv, table.md, summary.json,
-per_joint_error.png and worst_cases.png.
+per_joint_error.png and worst_cases.png. table.md and summary.json ("groups") also give rows
+per character source (anny bodies, real characters) and for T-pose inputs (``rest:`` clips
+and frame 0 of mocap clips); joints a rule placed (shard ``joint_placed``) are left out.
 """
 from __future__ import annotations
 

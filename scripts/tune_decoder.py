@@ -13,6 +13,11 @@ checkpoint whose ``config.decode`` is the best setting (the trainer's own best.p
 chosen with the untuned decoder, so its last.pt can be the better network). Only the
 decoder's few numbers are chosen here; the network is untouched, and the test split is
 never read.
+
+Anny bodies and real characters are scored apart (``--samples`` poses of each kind, spread
+evenly over its poses) and a setting is chosen on the mean of the kinds' means, so the
+few real validation characters count as much as the many anny bodies. Joints a rule
+placed (shard ``joint_placed``) are left out of the MPJPE.
 """
 from __future__ import annotations
 
@@ -34,7 +39,8 @@ def main(argv=None) -> int:
                     help="one or more JointNet checkpoints (e.g. best.pt last.pt): the best on the split is kept")
     ap.add_argument("--data", required=True, help="dataset root (its validation split is read)")
     ap.add_argument("--split", default="val")
-    ap.add_argument("--samples", type=int, default=64, help="poses, spread evenly over the split")
+    ap.add_argument("--samples", type=int, default=64,
+                    help="poses per source kind (anny, real), spread evenly over that kind's poses")
     ap.add_argument("--out", required=True, help="where the tuned checkpoint is written")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
@@ -46,7 +52,7 @@ def main(argv=None) -> int:
     from autorig.models.joint_decode import decode_joints, prior_from_shards
     from autorig.models.jointnet import tta_logits
     from autorig.train.checkpoint import load_checkpoint, save_checkpoint
-    from autorig.train.datasets import JointNetDataset, list_shards
+    from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards
 
     torch.set_num_threads(args.threads)
 
@@ -67,19 +73,29 @@ def main(argv=None) -> int:
 
         # -------------------------------------------------------------- heatmaps, once
         cache = []
-        for i in np.linspace(0, len(ds) - 1, min(args.samples, len(ds))).astype(int):
+        kind_of_item = np.array([ds.kinds[s] for s, _ in ds.index])
+        picks = []
+        for code in range(len(KIND_NAMES)):
+            items = np.nonzero(kind_of_item == code)[0]
+            if len(items):
+                picks += [int(items[k]) for k in np.linspace(0, len(items) - 1, min(args.samples, len(items))).astype(int)]
+        for i in picks:
             b = ds[int(i)]
             x = torch.from_numpy(b["input"])[None]
             with torch.inference_mode():
                 logits = {False: model(x)[-1], True: tta_logits(model, x)}
             cache.append((logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
-                          np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"])))
+                          np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"]),
+                          b["joint_mask"].astype(bool), KIND_NAMES[int(b["kind"])]))
 
-        def mpjpe(cfg: dict) -> float:
-            errs = [np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg)[0] - gt,
-                                   axis=-1).mean() / h
-                    for lg, sdf, org, vs, gt, h in cache]
-            return float(np.mean(errs))
+        def mpjpe(cfg: dict) -> tuple[float, dict[str, float]]:
+            """(mean of the kinds' means, {kind: mean MPJPE}) over the cached poses."""
+            by_kind: dict[str, list[float]] = {}
+            for lg, sdf, org, vs, gt, h, keep, kind in cache:
+                e = np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg)[0] - gt, axis=-1)
+                by_kind.setdefault(kind, []).append(float(e[keep].mean() / h))
+            means = {k: float(np.mean(v)) for k, v in sorted(by_kind.items())}
+            return float(np.mean(list(means.values()))), means
 
         # -------------------------------------------------------------- grid
         sym = bool(state["config"].get("loss", {}).get("symmetric_pairs", False))
@@ -91,26 +107,30 @@ def main(argv=None) -> int:
                 settings.append({**base, "method": "skeleton", "tta": tta, **dict(zip(GRID, values))})
         results = []
         for cfg in settings:
-            m = mpjpe(cfg)
-            results.append((m, cfg))
+            m, means = mpjpe(cfg)
+            results.append((m, cfg, means))
             shown = {k: cfg[k] for k in ("method", "tta", *GRID) if cfg["method"] == "skeleton" or k in ("method", "tta")}
-            print(f"{path}: {m:.4f}  {shown}", flush=True)
-        m, cfg = min(results, key=lambda r: r[0])
-        return m, cfg, state, len(cache)
+            per = "  ".join(f"{k} {v:.4f}" for k, v in means.items())
+            print(f"{path}: {m:.4f} ({per})  {shown}", flush=True)
+        m, cfg, means = min(results, key=lambda r: r[0])
+        return m, cfg, state, len(cache), means
 
     try:
         tuned = [(path, *tune(path)) for path in args.checkpoint]
     except AutorigError as e:
         print(f"tune_decoder: error: {e}", file=sys.stderr)
         return 1
-    path, best_m, best_cfg, state, n = min(tuned, key=lambda t: t[1])
-    for p, m, *_ in tuned:
-        print(f"{p}: best {m:.4f}")
+    path, best_m, best_cfg, state, n, means = min(tuned, key=lambda t: t[1])
+    for p, m, *_, mk in tuned:
+        print(f"{p}: best {m:.4f} (" + ", ".join(f"{k} {v:.4f}" for k, v in mk.items()) + ")")
     state["config"]["decode"] = best_cfg
-    state.setdefault("metrics", {})["val_mpjpe_tuned_decoder"] = best_m
+    state.setdefault("metrics", {})["val_mpjpe_tuned_decoder"] = best_m  # the mean of the kinds' means
+    for k, v in means.items():
+        state["metrics"][f"val/{k}/mpjpe_tuned_decoder"] = v
     state["tuned_from"] = str(path)
     out = save_checkpoint(args.out, state)
-    print(f"chose {path}: {best_m:.4f} on {n} {args.split} poses -> {out}")
+    print(f"chose {path}: {best_m:.4f} (mean over source kinds: "
+          + ", ".join(f"{k} {v:.4f}" for k, v in means.items()) + f") on {n} {args.split} poses -> {out}")
     return 0
 
 

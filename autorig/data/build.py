@@ -414,10 +414,12 @@ def plan_sources(cfg: dict) -> tuple[list["CharacterTask"], list[dict]]:
     tasks = []
     for i, r in enumerate(raw):
         sty = i in chosen or (r.get("copy", 0) > 0)
-        poses = fixed_poses[r["source"]]
+        # None: the source takes poses.per_character (so plans of older configs are unchanged)
+        poses = fixed_poses[r["source"]] if r["source"] in shares or ccfg["sources"][r["source"]].get("poses") \
+            is not None else None
         tasks.append(CharacterTask(index=i, id=r["id"], kind=r["kind"], split=split_of_key[design_keys[i]],
                                    stylise=bool(sty), path=r.get("path"), name=r.get("name"),
-                                   licence=r.get("licence"), poses=None if poses == per_char else poses,
+                                   licence=r.get("licence"), poses=poses,
                                    design=r.get("design") if r.get("fixed_split") else None,
                                    rel_path=r.get("rel_path")))
     return tasks, info
@@ -715,11 +717,9 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
 
 def placed_mask(char) -> np.ndarray:
     """(22,) bool: the joints a rule placed (not in the asset), which losses and metrics leave
-    out. ``Character.placed`` when the loader sets it, else from ``meta["placed_joints"]``."""
+    out: ``Character.placed`` together with the names in ``meta["placed_joints"]``."""
     placed = getattr(char, "placed", None)
-    if placed is not None:
-        return np.asarray(placed, dtype=bool).reshape(NUM_JOINTS)
-    out = np.zeros(NUM_JOINTS, dtype=bool)
+    out = np.zeros(NUM_JOINTS, dtype=bool) if placed is None else np.asarray(placed, dtype=bool).reshape(NUM_JOINTS).copy()
     for name in (getattr(char, "meta", None) or {}).get("placed_joints") or []:
         out[JOINT_NAMES.index(name)] = True
     return out

@@ -90,7 +90,10 @@ class Sample:
         height: GT bind height in the posed mesh's units (network frame: ``norm_scale``).
         repose_rots: (K, 22, 3, 3) other GT poses of the same character (the re-pose clip).
         valid: (22,) GT joints that exist (a rig without toes has them False; such joints
-            are placed on their parent for skinning and left out of the joint metrics).
+            are placed on their parent for skinning and left out of the joint metrics;
+            joints the dataset builder placed by a rule, shard ``joint_placed``, likewise).
+        source_kind: ``anny`` (parametric bodies), ``real`` (artist-made characters) or
+            ``unknown``: reports give each kind its own rows.
     """
 
     id: str
@@ -107,6 +110,19 @@ class Sample:
     height: float
     repose_rots: np.ndarray
     valid: np.ndarray = field(default_factory=lambda: np.ones(sk.NUM_JOINTS, bool))
+    source_kind: str = "unknown"
+
+
+def is_tpose_input(s: "Sample") -> bool:
+    """Whether a sample's input is a rest-like pose: a clip the pose sources name ``rest:...``,
+    or frame 0 of a mocap clip (``bvh:...``), which is the clip's calibration T-pose."""
+    return s.clip.startswith("rest:") or (s.clip.startswith("bvh:") and int(s.frame) == 0)
+
+
+def sample_groups(s: "Sample") -> list[str]:
+    """The report rows a sample counts in besides its method's overall row: its source kind,
+    and ``T-pose`` for rest-like inputs (:func:`is_tpose_input`)."""
+    return [s.source_kind] + (["T-pose"] if is_tpose_input(s) else [])
 
 
 def _load_npz(path: Path) -> dict[str, np.ndarray]:
@@ -176,6 +192,8 @@ def samples_from_pose_folder(folder: Path, repose_frames: int = 4, limit: int | 
 def iter_samples(dataset: str | Path, split: str = "test", limit: int | None = None,
                  repose_frames: int = 4, poses_per_character: int | None = None) -> Iterator[Sample]:
     """Test samples of a dataset folder or of ``autorig pose`` folders (see the module docstring)."""
+    from autorig.data.dataset import joint_placed, source_kind
+
     n = 0
     pose_dirs = _pose_folders(Path(dataset))
     if pose_dirs:
@@ -196,6 +214,7 @@ def iter_samples(dataset: str | Path, split: str = "test", limit: int | None = N
         clips = [str(c) for c in s.get("clips", np.array([""] * P))]
         frames = [int(x) for x in s.get("frames", np.zeros(P, int))]
         char = str(s["character"]) if "character" in s else f.stem
+        kind, valid = source_kind(s, char), ~joint_placed(s)
         for p in range(P if poses_per_character is None else min(P, poses_per_character)):
             if limit is not None and n >= limit:
                 return
@@ -208,7 +227,7 @@ def iter_samples(dataset: str | Path, split: str = "test", limit: int | None = N
                 joints=np.asarray(s["joints"][p], np.float64), rotations=np.asarray(s["rotations"][p], np.float64),
                 weights=np.asarray(s["weights"], np.float64), rest_verts=np.asarray(s["rest_verts"], np.float64),
                 rest_joints=np.asarray(s["rest_joints"], np.float64), height=float(s["norm_scale"][p]),
-                repose_rots=np.asarray(rr, np.float64),
+                repose_rots=np.asarray(rr, np.float64), valid=valid, source_kind=kind,
             )
             n += 1
 
@@ -279,7 +298,7 @@ def samples_from_rigged(paths, clips: int = 3, frames_per_clip: int = 2, repose_
                 id=f"{char}_{p:03d}", character=char, clip=cname, frame=f,
                 verts=norm.apply(pv), faces=np.asarray(c22.faces, np.int64), joints=norm.apply(pj),
                 rotations=Gp, weights=np.asarray(c22.weights, np.float64), rest_verts=rest_n, rest_joints=rj_n,
-                height=float(norm.scale), repose_rots=rr, valid=valid,
+                height=float(norm.scale), repose_rots=rr, valid=valid, source_kind="real",
             )
             n += 1
 
@@ -643,6 +662,24 @@ def summarise(records: list[Record]) -> tuple[dict[str, dict[str, float]], dict[
     return out, counts
 
 
+def summarise_groups(records: list[Record]) -> tuple[dict[str, dict[str, dict[str, float]]], dict[str, dict[str, int]]]:
+    """Like :func:`summarise`, per method and per group (:func:`sample_groups`):
+    ``({method: {group: metrics}}, {method: {group: scored samples}})``, groups in a fixed order
+    (anny, real, unknown, T-pose; only those with samples)."""
+    order = ("anny", "real", "unknown", "T-pose")
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    counts: dict[str, dict[str, int]] = {}
+    for name in dict.fromkeys(r.method for r in records):
+        out[name], counts[name] = {}, {}
+        for g in order:
+            rs = [r for r in records if r.method == name and g in sample_groups(r.sample)]
+            if not rs:
+                continue
+            sub, n = summarise(rs)
+            out[name][g], counts[name][g] = sub[name], n[name]
+    return out, counts
+
+
 def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix="." + path.name, suffix=path.suffix)
@@ -672,9 +709,10 @@ def write_outputs(records: list[Record], out_dir: str | Path, header: str = "", 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     keys = list(METRIC_KEYS)
-    _write_csv(out / "per_sample.csv", ["method", "sample", "character", "clip", "frame"] + keys + ["seconds", "error"],
-               [[r.method, r.sample.id, r.sample.character, r.sample.clip, r.sample.frame]
-                + [r.metrics[k] for k in keys] + [r.seconds, r.error] for r in records])
+    _write_csv(out / "per_sample.csv", ["method", "sample", "character", "source_kind", "clip", "frame", "tpose_input"]
+               + keys + ["seconds", "error"],
+               [[r.method, r.sample.id, r.sample.character, r.sample.source_kind, r.sample.clip, r.sample.frame,
+                 int(is_tpose_input(r.sample))] + [r.metrics[k] for k in keys] + [r.seconds, r.error] for r in records])
     rows = []
     for name in dict.fromkeys(r.method for r in records):
         for ch in dict.fromkeys(r.sample.character for r in records):
@@ -690,10 +728,11 @@ def write_outputs(records: list[Record], out_dir: str | Path, header: str = "", 
             pj_rows.append([name] + [float(x) for x in pj])
     _write_csv(out / "per_joint.csv", ["method"] + list(sk.JOINT_NAMES), pj_rows)
     summary, counts = summarise(records)
-    text = report(summary, counts, header)
+    groups, group_counts = summarise_groups(records)
+    text = report(summary, counts, header, groups=groups, group_counts=group_counts)
     _atomic_write(out / "table.md", lambda p: p.write_text(text))
     _atomic_write(out / "summary.json", lambda p: p.write_text(json.dumps(
-        {"methods": summary, "counts": counts,
+        {"methods": summary, "counts": counts, "groups": groups, "group_counts": group_counts,
          "errors": [f"{r.method} {r.sample.id}: {r.error}" for r in records if r.error]}, indent=2, allow_nan=True)))
     if plots:
         from autorig.evaluate.plots import per_joint_chart, worst_cases

@@ -60,8 +60,26 @@ def extra_table(ours: Mapping[str, Mapping[str, float]]) -> str:
     return markdown_table(dict(ours), EXTRA_COLUMNS)
 
 
-def report(ours: Mapping[str, Mapping[str, float]], counts: Mapping[str, int], header: str = "") -> str:
-    """The whole Markdown report: Table 1, the extra metrics, and how to read them."""
+#: The per-group table's columns: Table 1's, then the rotation and skinning errors.
+GROUP_COLUMNS = TABLE1_COLUMNS + (("rot_err_nonleaf", "Rot non-leaf ↓", "deg"), ("skin_l1", "Skin L1 ↓", "len"))
+
+
+def group_table(groups: Mapping[str, Mapping[str, Mapping[str, float]]],
+                counts: Mapping[str, Mapping[str, int]] | None = None) -> str:
+    """One row per (method, group): ``method · group (n)``."""
+    rows: dict[str, Mapping[str, float]] = {}
+    for method, by_group in groups.items():
+        for g, vals in by_group.items():
+            n = (counts or {}).get(method, {}).get(g)
+            rows[f"{method} · {g}" + (f" ({n})" if n is not None else "")] = vals
+    return markdown_table(rows, GROUP_COLUMNS)
+
+
+def report(ours: Mapping[str, Mapping[str, float]], counts: Mapping[str, int], header: str = "",
+           groups: Mapping[str, Mapping[str, Mapping[str, float]]] | None = None,
+           group_counts: Mapping[str, Mapping[str, int]] | None = None) -> str:
+    """The whole Markdown report: Table 1, the rows per character source and input pose,
+    the extra metrics, and how to read them."""
     n = ", ".join(f"{k}: {v}" for k, v in counts.items())
     parts = [
         "# Evaluation",
@@ -72,6 +90,11 @@ def report(ours: Mapping[str, Mapping[str, float]], counts: Mapping[str, int], h
         "The paper's rows are copied from its Table 1 (its own test set); rows measured here are on this "
         f"dataset. Samples per method: {n}.",
         table1(ours),
+        *(("## By character source and input pose",
+           "The same metrics on subsets of the samples: `anny` (parametric bodies), `real` (artist-made "
+           "characters), and `T-pose` (rest-like inputs: `rest:` clips and frame 0 of mocap clips, either kind). "
+           "Sample counts in brackets.",
+           group_table(groups, group_counts)) if groups else ()),
         "## Further metrics",
         "RigNet's Chamfer distances and skinning metrics (weights over the 22 joints; skin dist: GT skeleton "
         "and GT poses, predicted vs GT weights), the unposed-mesh error (root-aligned mean vertex distance of the "
