@@ -1011,7 +1011,10 @@ class RestPoseSource:
     def describe(self, k: int) -> tuple[str, np.ndarray]:
         """``(kind, anatomical params (22, 3) deg)`` of pose k, the arms aimed at their targets."""
         params, tgt = self._draw(k)
-        return self.kind_of(k), _aim_arms(params, tgt, self._lo, self._hi)
+        kind = self.kind_of(k)
+        if kind == "tpose" and not params.any():
+            return kind, params  # the exact T-pose is the bind pose itself
+        return kind, _aim_arms(params, tgt, self._lo, self._hi)
 
     def sample(self, k: int) -> PoseSample:
         kind, params = self.describe(k)
