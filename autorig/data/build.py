@@ -498,40 +498,92 @@ def _bvh_source(cfg: dict):
     return _WORKER["bvh"]
 
 
+#: Pose kinds a ``poses.mix`` may weight (see :class:`PoseProvider`).
+POSE_KINDS = ("mocap", "random", "rest", "tpose_frames")
+
+
 class PoseProvider:
     """Draws a character's poses from the pose sources of one split.
 
-    Mocap frames (:class:`autorig.data.poses.BvhPoseSource`) and random poses
-    (:class:`autorig.data.poses.RandomPoseSource`) are mixed by
-    ``poses.mocap_fraction``; both are split by clip id (:func:`autorig.data.poses.split_of`),
-    so a test clip never reaches a training shard. With ``poses.retarget_per_character``
-    the chosen mocap frames are retargeted onto the character's own bind skeleton.
+    Pose kinds: ``mocap`` (key frames of retargeted BVH clips,
+    :class:`autorig.data.poses.BvhPoseSource`), ``random`` (the anatomical sampler,
+    :class:`autorig.data.poses.RandomPoseSource`, clip ids ``random:<k>``), ``rest``
+    (rest-like poses, :class:`autorig.data.poses.RestPoseSource`, clip ids
+    ``rest:<kind>:<k>``) and ``tpose_frames`` (frame 0 of every clip, the calibration pose
+    most mocap files start in, recorded as ``(clip id, 0)``). ``poses.mix`` gives their
+    fractions, e.g. ``{mocap: 0.45, random: 0.3, rest: 0.15, tpose_frames: 0.1}``: a
+    character's P poses are split among the kinds by a multinomial draw; a kind with no
+    poses in this split gives its share to the others (pro rata), and the manifest names
+    it. Without ``mix`` the old two-way mix by ``poses.mocap_fraction`` applies, drawn
+    exactly as before (same seed, same shards).
+
+    Every kind is split by clip id (:func:`autorig.data.poses.split_of`), so a test clip
+    never reaches a training shard. With ``poses.retarget_per_character`` the chosen mocap
+    and frame-0 poses are retargeted onto the character's own bind skeleton.
     """
 
     def __init__(self, cfg: dict, split: str):
-        from autorig.data.poses import RandomPoseSource, split_of
+        from autorig.data.poses import RandomPoseSource, RestPoseSource, split_of
 
         pc = cfg["poses"]
         self.split = split
         self.fractions = _clip_fractions(cfg)
         self.clip_seed = int(pc.get("clip_split_seed", 0))
         self.mocap_fraction = float(pc.get("mocap_fraction", 0.5))
+        self.mix = _pose_mix(pc)
         self.per_character = bool(pc.get("retarget_per_character", False))
-        self.bvh = _bvh_source(cfg) if self.mocap_fraction > 0 else None
+        wants_bvh = (self.mocap_fraction > 0 if self.mix is None
+                     else self.mix.get("mocap", 0) > 0 or self.mix.get("tpose_frames", 0) > 0)
+        self.bvh = _bvh_source(cfg) if wants_bvh else None
         self.mocap: list[tuple[str, int, int]] = []  # (clip id, frame, row in clip_rotations)
+        self.first_frames: list[str] = []  # clip ids whose frame 0 is a tpose_frames pose
         if self.bvh is not None:
             for cid in self.bvh.clip_ids:
                 if split_of(cid, self.fractions, self.clip_seed) != split:
                     continue
                 self.mocap.extend((cid, int(f), r) for r, f in enumerate(self.bvh.frames(cid)))
+            self.first_frames = [c for c in self.bvh.first_frame_clips
+                                 if split_of(c, self.fractions, self.clip_seed) == split]
         self.random = RandomPoseSource(int(pc.get("random_seed", cfg["seed"])), int(pc.get("random_count", 5000)))
         self.random_ids = [k for k in range(self.random.count)
                            if split_of(f"random:{k}", self.fractions, self.clip_seed) == split]
-        if not self.random_ids and not self.mocap:
-            raise ValueError(f"no poses in split {split!r}")
+        self.rest = None
+        self.rest_ids: list[int] = []
+        if self.mix is not None and self.mix.get("rest", 0) > 0:
+            self.rest = RestPoseSource(int(pc.get("rest_seed", cfg["seed"])), int(pc.get("rest_count", 2000)),
+                                       kinds=pc.get("rest_kinds"), exact=float(pc.get("rest_exact", 0.1)))
+            self.rest_ids = [k for k in range(self.rest.count)
+                             if split_of(self.rest.clip_id(k), self.fractions, self.clip_seed) == split]
+        if self.mix is None:
+            if not self.random_ids and not self.mocap:
+                raise ValueError(f"no poses in split {split!r}")
+        elif not self.kinds_available():
+            raise ValueError(f"no poses in split {split!r} for the kinds of poses.mix {self.mix}")
+
+    def pool_sizes(self) -> dict[str, int]:
+        """Poses available per kind in this split."""
+        return {"mocap": len(self.mocap), "random": len(self.random_ids), "rest": len(self.rest_ids),
+                "tpose_frames": len(self.first_frames)}
+
+    def kinds_available(self) -> dict[str, float]:
+        """The mix's kinds that have poses in this split, with their renormalised fractions."""
+        sizes = self.pool_sizes()
+        w = {k: float(self.mix.get(k, 0.0)) for k in POSE_KINDS if self.mix.get(k, 0.0) > 0 and sizes[k] > 0}
+        total = sum(w.values())
+        return {k: v / total for k, v in w.items()} if total > 0 else {}
+
+    def kinds_unavailable(self) -> list[str]:
+        """Kinds the mix asks for that have no poses in this split (their share went to the others)."""
+        if self.mix is None:
+            return ["mocap"] if self.mocap_fraction > 0 and not self.mocap else []
+        sizes = self.pool_sizes()
+        return [k for k in POSE_KINDS if self.mix.get(k, 0.0) > 0 and sizes[k] == 0]
 
     def draw(self, rng: np.random.Generator, n: int, rest_joints: np.ndarray) -> list[tuple[str, int, np.ndarray]]:
-        """``n`` samples ``(clip_id, frame, local_rot (22, 3, 3))``; distinct within a character."""
+        """``n`` samples ``(clip_id, frame, local_rot (22, 3, 3))``; distinct within a character
+        while a kind has enough poses."""
+        if self.mix is not None:
+            return self._draw_mix(rng, n, rest_joints)
         n_mocap = int(rng.binomial(n, self.mocap_fraction)) if self.mocap else 0
         if not self.random_ids:
             n_mocap = n
@@ -553,6 +605,62 @@ class PoseProvider:
         order = rng.permutation(len(out))
         return [out[i] for i in order]
 
+    def draw_counts(self, rng: np.random.Generator, n: int) -> dict[str, int]:
+        """How many of ``n`` poses each available kind gets (one multinomial draw)."""
+        avail = self.kinds_available()
+        counts = rng.multinomial(int(n), list(avail.values()))
+        return {k: int(c) for k, c in zip(avail, counts)}
+
+    def _draw_mix(self, rng: np.random.Generator, n: int, rest_joints: np.ndarray) -> list[tuple[str, int, np.ndarray]]:
+        counts = self.draw_counts(rng, n)
+        sizes = self.pool_sizes()
+
+        def pick(kind: str) -> list[int]:
+            c = counts.get(kind, 0)
+            if not c:
+                return []
+            idx = rng.choice(sizes[kind], size=c, replace=c > sizes[kind])
+            return sorted(int(i) for i in idx)
+
+        out: list[tuple[str, int, np.ndarray]] = []
+        src = None
+        if counts.get("mocap") or counts.get("tpose_frames"):
+            src = self.bvh.for_skeleton(rest_joints) if self.per_character else self.bvh
+        for i in pick("mocap"):
+            cid, frame, row = self.mocap[i]
+            out.append((cid, frame, np.asarray(src.clip_rotations(cid)[row], dtype=np.float64)))
+        for i in pick("random"):
+            s = self.random.sample(self.random_ids[i])
+            out.append((s.clip_id, s.frame, np.asarray(s.local_rot, dtype=np.float64)))
+        for i in pick("rest"):
+            s = self.rest.sample(self.rest_ids[i])
+            out.append((s.clip_id, s.frame, np.asarray(s.local_rot, dtype=np.float64)))
+        for i in pick("tpose_frames"):
+            cid = self.first_frames[i]
+            out.append((cid, 0, np.asarray(src.first_frame_rotations(cid), dtype=np.float64)))
+        order = rng.permutation(len(out))
+        return [out[i] for i in order]
+
+
+def _pose_mix(pc: dict) -> dict[str, float] | None:
+    """``poses.mix`` checked and normalised to sum 1, or None when the config has none."""
+    mix = pc.get("mix")
+    if mix is None:
+        return None
+    if not isinstance(mix, dict):
+        raise ValueError(f"poses.mix must be a mapping of pose kind -> fraction, not {mix!r}")
+    unknown = [k for k in mix if k not in POSE_KINDS]
+    if unknown:
+        raise ValueError(f"poses.mix: unknown pose kind {unknown[0]!r}; expected some of {', '.join(POSE_KINDS)}")
+    try:
+        w = {k: float(v) for k, v in mix.items()}
+    except (TypeError, ValueError):
+        raise ValueError(f"poses.mix: fractions must be numbers: {mix!r}") from None
+    if any(v < 0 for v in w.values()) or sum(w.values()) <= 0:
+        raise ValueError(f"poses.mix: fractions must be non-negative and not all zero: {mix!r}")
+    total = sum(w.values())
+    return {k: w.get(k, 0.0) / total for k in POSE_KINDS}
+
 
 def _pose_provider(cfg: dict, split: str) -> PoseProvider:
     cache = _WORKER.setdefault("pose_sources", {})
@@ -562,16 +670,30 @@ def _pose_provider(cfg: dict, split: str) -> PoseProvider:
 
 
 def describe_pose_sources(cfg: dict) -> dict:
-    """Clip ids per split and the BVH files that were skipped (for the manifest)."""
+    """Clip ids per split, the BVH files that were skipped and the configured roots that
+    were not found (for the manifest)."""
+    mix = _pose_mix(cfg["poses"])
     out: dict[str, Any] = {"mocap_fraction": float(cfg["poses"].get("mocap_fraction", 0.5)),
                            "clip_split_fractions": _clip_fractions(cfg), "splits": {}}
+    if mix is not None:
+        out["mix"] = mix
+    bvh_used = False
     for split in SPLITS:
         prov = _pose_provider(cfg, split)
-        out["splits"][split] = {"mocap_clips": sorted({c for c, _, _ in prov.mocap}),
-                                "mocap_frames": len(prov.mocap), "random_poses": len(prov.random_ids)}
-    bvh = _WORKER.get("bvh")
+        bvh_used = bvh_used or prov.bvh is not None
+        info = {"mocap_clips": sorted({c for c, _, _ in prov.mocap}),
+                "mocap_frames": len(prov.mocap), "random_poses": len(prov.random_ids)}
+        if mix is not None:
+            info.update(rest_poses=len(prov.rest_ids), tpose_frames=len(prov.first_frames),
+                        kinds_unavailable=prov.kinds_unavailable())
+        out["splits"][split] = info
+    wants_bvh = out["mocap_fraction"] > 0 if mix is None else (mix["mocap"] > 0 or mix["tpose_frames"] > 0)
+    bvh = _bvh_source(cfg) if wants_bvh else None
     out["bvh_files"] = [str(p) for p in bvh.files] if bvh is not None else []
     out["bvh_skipped"] = list(bvh.skipped) if bvh is not None else []
+    base = cfg.get("_base_dir", ".")
+    out["bvh_roots_missing"] = ([str(r) for r in (_resolve(base, x) for x in (cfg["poses"].get("bvh_roots") or []))
+                                 if not r.exists()] if wants_bvh else [])
     return out
 
 
