@@ -27,9 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-FORMATS = ("glb", "obj", "bvh", "npz", "rig", "png", "json")
+FORMATS = ("glb", "obj", "bvh", "npz", "rig", "png", "json", "fbx")
+#: What ``--format`` defaults to: everything but FBX, which needs the optional ``fbx`` extra.
+DEFAULT_FORMATS = tuple(f for f in FORMATS if f != "fbx")
 FILENAMES = {"glb": "rigged.glb", "obj": "unposed.obj", "bvh": "skeleton.bvh", "npz": "weights.npz",
-             "rig": "rig.txt", "png": "preview.png", "json": "report.json"}
+             "rig": "rig.txt", "png": "preview.png", "json": "report.json", "fbx": "rigged.fbx"}
 
 
 def _epilog() -> str:
@@ -73,13 +75,21 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Rig a bipedal character in any pose: predict a 22-joint Mixamo skeleton and skin weights, "
                     "unpose it to a T-pose and export it.",
         epilog=_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("input", help="mesh file; a rig already in an FBX/GLB is ignored (the mesh is taken as posed)")
-    p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="output folder (written atomically)")
+    p.add_argument("input", nargs="+", metavar="INPUT",
+                   help="mesh file (a rig already in an FBX/GLB is ignored: the mesh is taken as posed); several "
+                        "files or folders rig each into OUTDIR/<name>/ and write OUTDIR/summary.csv")
+    p.add_argument("-o", "--output", required=True, metavar="OUTDIR",
+                   help="output folder (written atomically; per input in a batch)")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="batch: worker processes, each loading the networks once (default: 1)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="batch: rig inputs whose subfolder a previous run finished (default: skip them)")
     add_common_options(p)
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
     p.add_argument("--title", default=None, help="title of preview.png (default: the input file name)")
-    p.add_argument("--format", default=",".join(FORMATS),
-                   help=f"comma-separated outputs to write, from {','.join(FORMATS)} (default: all)")
+    p.add_argument("--format", default=",".join(DEFAULT_FORMATS),
+                   help=f"comma-separated outputs to write, from {','.join(FORMATS)} (default: all but fbx; "
+                        "fbx needs pip install -e \".[fbx]\")")
     return p
 
 
@@ -99,13 +109,24 @@ def run(args) -> int:
     from autorig.errors import AutorigError, InputError
     from autorig.pipeline import MeshInputError
 
+    from autorig.commands.rig_batch import is_batch
+
+    inputs = list(args.input) if isinstance(args.input, (list, tuple)) else [args.input]
     try:
         formats = parse_formats(args.format)
+        if "fbx" in formats:
+            from autorig.io.fbx_export import require_bpy
+
+            require_bpy()  # one line naming the extra, before any input is read or folder made
         if args.no_preview and "png" in formats:
             formats.remove("png")
         if args.max_vertices is not None and args.max_vertices < 100:
             raise UsageError(f"--max-vertices must be at least 100, got {args.max_vertices}")
-        result, written, report = rig_to_folder(args.input, args.output, formats=formats, up_axis=args.up_axis,
+        if getattr(args, "jobs", 1) < 1:
+            raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+        if is_batch(inputs):
+            return _run_batch(args, inputs, formats)
+        result, written, report = rig_to_folder(inputs[0], args.output, formats=formats, up_axis=args.up_axis,
                                                 device=args.device, max_vertices=args.max_vertices,
                                                 weights=args.weights, resolution=args.resolution,
                                                 threads=thread_count(args), title=args.title)
@@ -128,6 +149,28 @@ def run(args) -> int:
     return 0
 
 
+def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
+    """Several inputs or a folder: :mod:`autorig.commands.rig_batch`. 1 if any input failed."""
+    from autorig.commands.rig_batch import run_batch, worker_threads
+    from autorig.commands.view import view_command
+
+    options = {"weights": args.weights, "device": args.device, "max_vertices": args.max_vertices,
+               "resolution": args.resolution, "threads": worker_threads(args.jobs, args.threads),
+               "formats": formats, "up_axis": args.up_axis, "title": args.title}
+    if args.threads is not None:
+        thread_count(args)  # the same check as a single rig
+    t0 = time.perf_counter()
+    rows, summary_path = run_batch(inputs, args.output, options, jobs=args.jobs, overwrite=args.overwrite)
+    wall = time.perf_counter() - t0
+    count = {s: sum(r.status == s for r in rows) for s in ("ok", "failed", "skipped", "unsupported")}
+    print(f"rigged {count['ok']} of {len(rows)} inputs in {wall:.1f}s ({count['failed']} failed, "
+          f"{count['skipped']} finished earlier, {count['unsupported']} unsupported); summary: {summary_path}")
+    first = next((r for r in rows if r.status in ("ok", "skipped")), None)
+    if first is not None and "glb" in formats:
+        print(f"view one: {view_command(first.output)}")
+    return 1 if count["failed"] else 0
+
+
 def _one_line(e: BaseException) -> str:
     return " ".join((str(e).strip() or type(e).__name__).split())
 
@@ -148,7 +191,7 @@ def summary(result, written: list[str], outdir: Path) -> str:
 # ----------------------------------------------------------------------------------
 
 
-def rig_to_folder(input_path, outdir, formats=FORMATS, up_axis=None, device="cpu", max_vertices=8000,
+def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, device="cpu", max_vertices=8000,
                   weights=None, resolution=None, pipeline=None, title: str | None = None,
                   extra_files: dict | None = None, threads: int | None = None):
     """Run the pipeline and write the chosen outputs atomically into ``outdir``.
@@ -162,6 +205,10 @@ def rig_to_folder(input_path, outdir, formats=FORMATS, up_axis=None, device="cpu
     outdir = Path(outdir)
     # Refuse an unusable output location before spending time on the networks.
     _check_outdir(outdir)
+    if "fbx" in formats:
+        from autorig.io.fbx_export import require_bpy
+
+        require_bpy()  # fails at once, with the extra to install, before anything runs
     pipe = pipeline or Pipeline(weights=weights, device=device, max_vertices=max_vertices, resolution=resolution,
                                 threads=threads)
     result = pipe.run(input_path, up_axis=up_axis)
@@ -189,12 +236,12 @@ def _check_outdir(outdir: Path) -> None:
             raise InputError(f"{outdir} exists and is not an autorig output folder; choose another -o")
 
 
-def write_outputs(result, folder: Path, formats=FORMATS, title: str | None = None) -> tuple[list[str], dict]:
+def write_outputs(result, folder: Path, formats=DEFAULT_FORMATS, title: str | None = None) -> tuple[list[str], dict]:
     """Write every requested output except report.json into ``folder``; returns names and seconds per file."""
     written: list[str] = []
     times: dict[str, float] = {}
     writers = {"glb": write_glb, "obj": write_obj, "bvh": write_skeleton_bvh, "npz": write_weights_npz,
-               "rig": write_rig_txt, "png": lambda r, p: write_preview(r, p, title=title)}
+               "rig": write_rig_txt, "png": lambda r, p: write_preview(r, p, title=title), "fbx": write_fbx}
     for f in formats:
         if f == "json":
             continue
@@ -219,6 +266,12 @@ def write_glb(result, path: Path) -> None:
     write_rigged_glb(path, result.unposed_verts, result.faces, result.weights, result.bind_joints,
                      animations=[input_pose_animation(result)], look=getattr(result, "look", None),
                      normals=look_normals(result))
+
+
+def write_fbx(result, path: Path) -> None:
+    from autorig.io.fbx_export import write_rigged_fbx
+
+    write_rigged_fbx(path, result)
 
 
 def write_obj(result, path: Path) -> None:

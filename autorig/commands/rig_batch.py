@@ -1,0 +1,280 @@
+"""``autorig rig a.fbx b.obj some_folder/ -o OUT/``: rig many inputs, one subfolder each.
+
+* Inputs are files and folders; a folder contributes its files with a mesh extension
+  (:data:`autorig.pipeline.SUPPORTED_EXTENSIONS`, not recursive). Other files in a
+  folder are left out, except that a folder's files with unknown extensions that are
+  not a mesh's companions (materials, textures, glTF buffers) get a row ``unsupported``
+  in the summary, so nothing is dropped silently. A file named on the command line is
+  always an input: an unsupported one fails like any unreadable input.
+* ``OUT/<name>/`` per input, ``<name>`` its file name without the extension (with the
+  extension too where two inputs share a stem); each written atomically as by a single
+  ``autorig rig``.
+* A subfolder already finished (it has its ``report.json``) is skipped unless
+  ``--overwrite``; its row is rebuilt from that report.
+* ``--jobs N`` worker processes (spawned), each loading the networks once.
+* ``OUT/summary.csv``: input, output, status, vertices, seconds, warnings, error; rewritten
+  after every input, so an interrupted batch leaves a true summary of what it did.
+* A failed input is recorded and the batch goes on; the exit code is 1 when any failed.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+#: Files that accompany a mesh in a folder (OBJ materials, textures, glTF buffers): not inputs.
+COMPANION_EXTENSIONS = (".mtl", ".bin", ".png", ".jpg", ".jpeg", ".tga", ".bmp", ".tif", ".tiff", ".dds",
+                        ".webp", ".ktx2", ".exr", ".hdr", ".txt", ".md", ".json", ".csv", ".yaml", ".yml")
+SUMMARY = "summary.csv"
+
+
+@dataclass
+class Row:
+    """One line of summary.csv."""
+
+    input: str
+    output: str
+    status: str  # ok | failed | skipped (finished earlier) | unsupported (left out of a folder)
+    vertices: int | None = None
+    seconds: float | None = None
+    warnings: str = ""  # the warnings, " | "-separated
+    error: str = ""
+
+
+@dataclass
+class Task:
+    input: str
+    output: str
+
+
+def is_batch(inputs: list[str]) -> bool:
+    """A batch is more than one input, or a folder; one file keeps ``-o`` as its own folder."""
+    return len(inputs) != 1 or Path(inputs[0]).is_dir()
+
+
+def collect(inputs: list[str], outdir: Path) -> tuple[list[Task], list[Row]]:
+    """Tasks for every input, and rows for what a folder holds but autorig cannot read."""
+    from autorig.errors import InputError
+    from autorig.pipeline import SUPPORTED_EXTENSIONS
+
+    files: list[Path] = []
+    unsupported: list[Path] = []
+    for s in inputs:
+        p = Path(s)
+        if p.is_dir():
+            for f in sorted(p.iterdir()):
+                if f.name.startswith(".") or not f.is_file():
+                    continue
+                ext = f.suffix.lower()
+                if ext in SUPPORTED_EXTENSIONS:
+                    files.append(f)
+                elif ext not in COMPANION_EXTENSIONS:
+                    unsupported.append(f)
+        else:
+            files.append(p)  # a missing file fails in the worker, one row, like a corrupt one
+    if not files and not unsupported:
+        raise InputError("no mesh files among the inputs (" + ", ".join(inputs) + ")")
+    seen: dict[Path, int] = {}
+    unique = []
+    for f in files:  # the same file named twice (a.obj and ./a.obj) is rigged once
+        k = f.resolve()
+        if k not in seen:
+            seen[k] = 1
+            unique.append(f)
+    names = output_names(unique)
+    tasks = [Task(str(f), str(outdir / n)) for f, n in zip(unique, names)]
+    rows = [Row(str(f), "", "unsupported", error=f"{f.name}: unsupported format {f.suffix.lower()!r}; expected "
+                f"one of {', '.join(SUPPORTED_EXTENSIONS)}") for f in unsupported]
+    return tasks, rows
+
+
+def output_names(files: list[Path]) -> list[str]:
+    """Subfolder names: the stem, or stem + extension where stems collide, then ``-2``, ``-3``..."""
+    stems = [f.stem for f in files]
+    out, used = [], set()
+    for f, s in zip(files, stems):
+        name = s if stems.count(s) == 1 else f"{s}_{f.suffix.lower().lstrip('.')}"
+        base, k = name, 2
+        while name in used or name in ("", SUMMARY):
+            name, k = f"{base}-{k}", k + 1
+        used.add(name)
+        out.append(name)
+    return out
+
+
+def finished_row(task: Task) -> Row | None:
+    """The row of a subfolder a previous run finished, or None."""
+    from autorig.pipeline import OUTPUT_MARKER
+
+    out = Path(task.output)
+    rep = out / "report.json"
+    if not ((out / OUTPUT_MARKER).is_file() and rep.is_file()):
+        return None
+    try:
+        r = json.loads(rep.read_text())
+        return Row(task.input, task.output, "skipped", (r.get("mesh") or {}).get("vertices"),
+                   (r.get("timings_s") or {}).get("total"), " | ".join(r.get("warnings") or []),
+                   "finished earlier (--overwrite reruns it)")
+    except (OSError, ValueError, AttributeError):
+        return None  # an unreadable report: rig it again
+
+
+def write_summary(path: Path, rows: list[Row]) -> None:
+    """summary.csv, atomically, in input order."""
+    from autorig.pipeline import atomic_output_file
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow([f.name for f in fields(Row)])
+    for r in rows:
+        d = asdict(r)
+        d["seconds"] = "" if r.seconds is None else f"{r.seconds:.3f}"
+        d["vertices"] = "" if r.vertices is None else int(r.vertices)
+        w.writerow([d[f.name] for f in fields(Row)])
+    with atomic_output_file(path) as tmp:
+        tmp.write_text(buf.getvalue())
+
+
+def read_summary(path: Path) -> list[dict]:
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+# ----------------------------------------------------------------------------------
+# Workers
+# ----------------------------------------------------------------------------------
+
+_WORKER: dict = {}
+
+
+def init_worker(options: dict) -> None:
+    """Once per worker process: the pipeline and its networks."""
+    from autorig.pipeline import Pipeline
+
+    pipe = Pipeline(weights=options["weights"], device=options["device"], max_vertices=options["max_vertices"],
+                    resolution=options["resolution"], threads=options["threads"])
+    _WORKER.update(options=options, pipeline=pipe)
+    try:
+        _ = pipe.models  # networks load here, before the first mesh, not inside its timing
+    except Exception as e:  # noqa: BLE001 - reported with the first task
+        _WORKER["load_error"] = e
+
+
+def rig_one(task: Task) -> Row:
+    """Rig one input with this worker's pipeline; every failure becomes a row, never an exception."""
+    from autorig.commands.rig import _one_line, rig_to_folder
+    from autorig.errors import AutorigError
+
+    t0 = time.perf_counter()
+    o = _WORKER["options"]
+    try:
+        if "load_error" in _WORKER:
+            raise _WORKER["load_error"]
+        result, _, _ = rig_to_folder(task.input, task.output, formats=o["formats"], up_axis=o["up_axis"],
+                                     pipeline=_WORKER["pipeline"], title=o.get("title"))
+    except (AutorigError, OSError, ValueError) as e:
+        return Row(task.input, task.output, "failed", seconds=time.perf_counter() - t0, error=_one_line(e))
+    except Exception as e:  # noqa: BLE001 - a bug on one input must not end the batch
+        return Row(task.input, task.output, "failed", seconds=time.perf_counter() - t0,
+                   error=f"internal error: {type(e).__name__}: {_one_line(e)}")
+    return Row(task.input, task.output, "ok", int(result.stats.vertices), time.perf_counter() - t0,
+               " | ".join(result.warnings))
+
+
+# ----------------------------------------------------------------------------------
+# The batch
+# ----------------------------------------------------------------------------------
+
+
+def run_batch(inputs: list[str], outdir: str | Path, options: dict, jobs: int = 1, overwrite: bool = False,
+              progress: bool = True) -> tuple[list[Row], Path]:
+    """Rig every input into ``outdir/<name>/``; returns the rows (input order) and summary.csv's path."""
+    from tqdm import tqdm
+
+    from autorig.errors import InputError
+    from autorig.pipeline import OUTPUT_MARKER
+
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise InputError(f"{outdir} exists and is not a folder")
+    if (outdir / OUTPUT_MARKER).exists():
+        raise InputError(f"{outdir} is one rig's output folder; give a batch its own -o")
+    tasks, extra = collect(inputs, outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    rows: dict[str, Row] = {}
+    todo: list[Task] = []
+    for t in tasks:
+        done = None if overwrite else finished_row(t)
+        if done is not None:
+            rows[t.output] = done
+        else:
+            todo.append(t)
+    order = [t.output for t in tasks]
+    summary = outdir / SUMMARY
+
+    def flush() -> None:
+        write_summary(summary, [rows[k] for k in order if k in rows] + extra)
+
+    flush()
+    bar = tqdm(total=len(todo), unit="mesh", desc="rigging", file=sys.stderr, disable=not progress or not todo,
+               dynamic_ncols=True)
+
+    def record(row: Row) -> None:
+        rows[row.output] = row
+        if row.status == "failed":
+            msg = row.error if Path(row.input).name in row.error else f"{row.input}: {row.error}"
+            bar.write(f"autorig: error: {msg}", file=sys.stderr)
+        bar.update(1)
+        flush()
+
+    try:
+        if jobs <= 1 or len(todo) <= 1:
+            init_worker(options)
+            for t in todo:
+                record(rig_one(t))
+        else:
+            _run_pool(todo, options, jobs, record)
+    finally:
+        bar.close()
+        flush()
+    return [rows[k] for k in order] + extra, summary
+
+
+def _run_pool(todo: list[Task], options: dict, jobs: int, record) -> None:
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    # spawn, not fork: torch's thread pools and the parent's state do not survive a fork.
+    ex = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=mp.get_context("spawn"),
+                             initializer=init_worker, initargs=(options,))
+    futures = {ex.submit(rig_one, t): t for t in todo}
+    pending = set(futures)
+    try:
+        for f in as_completed(futures):
+            pending.discard(f)
+            t = futures[f]
+            try:
+                row = f.result()
+            except BrokenProcessPool:
+                row = Row(t.input, t.output, "failed", error="the worker process died (crash or out of memory)")
+            record(row)
+    except BaseException:
+        for f in pending:
+            f.cancel()
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+
+
+def worker_threads(jobs: int, threads: int | None) -> int:
+    """torch threads per worker: ``--threads`` if given, else the cores shared out, at least 1."""
+    if threads:
+        return int(threads)
+    cores = os.cpu_count() or 1
+    return max(1, (cores - 1) // max(jobs, 1)) if jobs <= 1 else max(1, cores // jobs)
