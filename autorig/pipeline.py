@@ -155,6 +155,8 @@ class PreparedMesh:
     base_verts: np.ndarray | None = None
     base_faces: np.ndarray | None = None
     base_index: np.ndarray | None = None
+    #: the input's primitives, UVs and materials over ``file_verts`` (autorig.io.materials.Look), or None
+    look: object = None
 
     def __post_init__(self):
         if self.base_verts is None:
@@ -267,6 +269,9 @@ class RigResult:
     source: str = ""
     weights_source: str = ""
     confidence: np.ndarray | None = None
+    #: the input's primitives, UVs, colours and materials over these vertices
+    #: (:class:`autorig.io.materials.Look`, carried unchanged from the loader), or None
+    look: object = None
 
     @property
     def local_rot(self) -> np.ndarray:
@@ -524,7 +529,7 @@ class Pipeline:
 
     def load(self, mesh_or_path, up_axis: str | None = None, timings: dict | None = None) -> PreparedMesh:
         """Stage 1: read (if a path), validate, normalise and decimate (timed as ``decimate``)."""
-        verts, faces, file_up, source = _read_input(mesh_or_path)
+        verts, faces, file_up, source, look = _read_input(mesh_or_path)
         verts, faces = validate_mesh(verts, faces, source)
         if up_axis:
             up = str(up_axis)
@@ -557,7 +562,7 @@ class Pipeline:
             decimated = True
         stats = _mesh_stats(verts, faces, norm, up, work_v, work_f, base_v, base_f)
         return PreparedMesh(verts, faces, norm, net, work_v, work_f, decimated, stats, source,
-                            base_v, base_f, base_index)
+                            base_v, base_f, base_index, look=look)
 
     def voxelise(self, prep: PreparedMesh) -> SDFStage:
         """Stage 2: SDF of the working mesh on the cubic grid."""
@@ -656,6 +661,7 @@ class Pipeline:
             source=prep.source,
             weights_source=str(getattr(self.models, "source", "")),
             confidence=joints.confidence,
+            look=prep.look,
         )
 
     # ------------------------------------------------------------------ all of it
@@ -699,18 +705,20 @@ class Pipeline:
 
 
 def _read_input(mesh_or_path):
-    """(verts, faces, up_axis or None, source name) from any accepted input."""
+    """(verts, faces, up_axis or None, source name, look or None) from any accepted input."""
     if isinstance(mesh_or_path, (str, Path)):
         path = Path(mesh_or_path)
-        return (*_load_path(path), str(path))
+        v, f, up, look = _load_path(path)
+        return v, f, up, str(path), look
     if isinstance(mesh_or_path, tuple) and len(mesh_or_path) == 2:
         v, f = mesh_or_path
-        return np.asarray(v), np.asarray(f), None, "in-memory mesh"
+        return np.asarray(v), np.asarray(f), None, "in-memory mesh", None
     if hasattr(mesh_or_path, "verts") and hasattr(mesh_or_path, "faces"):  # autorig.io.mesh.Mesh
         return (np.asarray(mesh_or_path.verts), np.asarray(mesh_or_path.faces),
-                getattr(mesh_or_path, "up_axis", None), str(getattr(mesh_or_path, "source", "mesh")))
+                getattr(mesh_or_path, "up_axis", None), str(getattr(mesh_or_path, "source", "mesh")),
+                getattr(mesh_or_path, "look", None))
     if hasattr(mesh_or_path, "vertices") and hasattr(mesh_or_path, "faces"):  # trimesh
-        return np.asarray(mesh_or_path.vertices), np.asarray(mesh_or_path.faces), None, "trimesh"
+        return np.asarray(mesh_or_path.vertices), np.asarray(mesh_or_path.faces), None, "trimesh", None
     raise InputError(f"cannot rig an object of type {type(mesh_or_path).__name__}")
 
 
@@ -745,7 +753,7 @@ def _load_path(path: Path):
             UnicodeDecodeError, EOFError, MemoryError) as e:
         # Third-party readers signal corrupt files in many ways; all mean "unreadable".
         raise UnreadableInputError(f"{name}: cannot read the file ({type(e).__name__}: {_short(e)})") from None
-    return np.asarray(mesh.verts), np.asarray(mesh.faces), getattr(mesh, "up_axis", None)
+    return np.asarray(mesh.verts), np.asarray(mesh.faces), getattr(mesh, "up_axis", None), getattr(mesh, "look", None)
 
 
 def _looks_binary(path: Path, n: int = 4096) -> bool:

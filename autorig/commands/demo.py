@@ -378,7 +378,7 @@ def default_character(kind: str = "auto", pose: str = "walk", seed: int = 0,
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from autorig.commands.rig import FORMATS, add_common_options
+    from autorig.commands.rig import DEFAULT_FORMATS, add_common_options
 
     p = subparsers.add_parser(
         "demo", help="rig a built-in posed character end to end and write ./autorig-demo/",
@@ -393,7 +393,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--pose", choices=sorted(POSES), default="walk", help="the character's pose (default: walk)")
     p.add_argument("--seed", type=int, default=0, help="anny body seed")
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
-    p.add_argument("--format", default=",".join(FORMATS), help=argparse.SUPPRESS)
+    p.add_argument("--format", default=",".join(DEFAULT_FORMATS), help=argparse.SUPPRESS)
     return p
 
 

@@ -95,6 +95,96 @@ def _triangulate(mesh) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(tris, dtype=np.int64).reshape(-1, 3), np.asarray(src, dtype=np.int64)
 
 
+def _corner_attr(attr, width: int) -> np.ndarray | None:
+    """A ufbx vertex attribute (values + per-corner indices) as (num_indices, width) values."""
+    attr = _hold(attr)
+    if attr is None or not bool(attr.exists):
+        return None
+    vals = _floats(attr.values, width)
+    idx = _ints(attr.indices)
+    return vals[idx] if len(vals) else np.zeros((len(idx), width))
+
+
+def _mesh_look(mesh, out: dict, pre: str, tri_count: int, src: np.ndarray) -> None:
+    """Per-corner UV sets and colours, triangle corners and materials (for autorig.io.look_readers)."""
+    vi = _ints(mesh.vertex_indices)
+    corners = []
+    for f in _items(mesh.faces):
+        b, n = int(f.index_begin), int(f.num_indices)
+        for k in range(1, n - 1):
+            corners.append((b, b + k, b + k + 1))
+    out[pre + "corner_vert"] = vi
+    out[pre + "tri_corner"] = np.asarray(corners, dtype=np.int64).reshape(-1, 3)
+    uv_sets = _items(mesh.uv_sets)
+    out[pre + "num_uv"] = np.array(len(uv_sets))
+    for s, uvs in enumerate(uv_sets):
+        uv = _corner_attr(uvs.vertex_uv, 2)
+        out[pre + f"uv{s}"] = uv if uv is not None else np.zeros((len(vi), 2))
+    col = _corner_attr(mesh.vertex_color, 4)
+    if col is not None:
+        out[pre + "color"] = col
+    mats = _items(mesh.materials)
+    fm = _ints(mesh.face_material) if mats else np.zeros(0, np.int64)
+    slot = [int(m.typed_id) for m in mats]
+    if len(fm) and len(src):
+        out[pre + "tri_mat"] = np.asarray([slot[int(fm[i])] if 0 <= int(fm[i]) < len(slot) else -1 for i in src],
+                                          dtype=np.int64)
+    else:
+        out[pre + "tri_mat"] = np.full(tri_count, slot[0] if slot else -1, dtype=np.int64)
+
+
+def _map_value(m, n: int) -> list[float]:
+    m = _hold(m)
+    return [float(x) for x in list(_hold(m.value_vec4))[:n]]
+
+
+def _map_texture(m) -> int:
+    t = _hold(_hold(m).texture)
+    return int(t.typed_id) if t is not None else -1
+
+
+def _scene_look(scene, out: dict) -> None:
+    """Materials (ufbx's PBR reading of them) and textures (embedded bytes, file names)."""
+    names, base, fac, metal, rough, emis, efac, opac, t_base, t_norm, t_emis, t_rough = ([] for _ in range(12))
+    for m in _items(scene.materials):
+        pbr = _hold(m.pbr)
+        names.append(str(m.name))
+        base.append(_map_value(pbr.base_color, 4))
+        bf = _hold(pbr.base_factor)
+        fac.append(float(_hold(bf.value_vec4)[0]) if bool(bf.has_value) else 1.0)
+        metal.append(_map_value(pbr.metalness, 1)[0])
+        rough.append(_map_value(pbr.roughness, 1)[0])
+        emis.append(_map_value(pbr.emission_color, 3))
+        efac.append(_map_value(pbr.emission_factor, 1)[0])
+        op = _hold(pbr.opacity)
+        opac.append(float(_hold(op.value_vec4)[0]) if bool(op.has_value) else 1.0)
+        t_base.append(_map_texture(pbr.base_color))
+        t_norm.append(_map_texture(pbr.normal_map))
+        t_emis.append(_map_texture(pbr.emission_color))
+        t_rough.append(_map_texture(pbr.roughness))
+    out["mat_names"] = np.array(names, dtype=str)
+    out["mat_base"] = np.array(base, dtype=np.float64).reshape(-1, 4)
+    out["mat_base_factor"] = np.array(fac, dtype=np.float64)
+    out["mat_metal"] = np.array(metal, dtype=np.float64)
+    out["mat_rough"] = np.array(rough, dtype=np.float64)
+    out["mat_emis"] = np.array(emis, dtype=np.float64).reshape(-1, 3)
+    out["mat_emis_factor"] = np.array(efac, dtype=np.float64)
+    out["mat_opacity"] = np.array(opac, dtype=np.float64)
+    for key, vals in (("mat_tex_base", t_base), ("mat_tex_normal", t_norm), ("mat_tex_emis", t_emis),
+                      ("mat_tex_rough", t_rough)):
+        out[key] = np.array(vals, dtype=np.int64)
+    tnames, tfile, trel = [], [], []
+    for i, t in enumerate(_items(scene.textures)):
+        tnames.append(str(t.name))
+        tfile.append(str(t.absolute_filename or t.filename or ""))
+        trel.append(str(t.relative_filename or ""))
+        c = _hold(t.content)
+        out[f"tex{i}_content"] = np.frombuffer(bytes(c), dtype=np.uint8) if c else np.zeros(0, np.uint8)
+    out["tex_names"] = np.array(tnames, dtype=str)
+    out["tex_file"] = np.array(tfile, dtype=str)
+    out["tex_relative"] = np.array(trel, dtype=str)
+
+
 def _scene(scene, req: dict) -> dict:
     out: dict[str, np.ndarray] = {}
     st = _hold(scene.settings)
@@ -157,6 +247,8 @@ def _scene(scene, req: dict) -> dict:
             if local:
                 sp = sp @ g2w[:3, :3].T + g2w[:3, 3]
             out[pre + "posed"] = sp
+            if req.get("look"):
+                _mesh_look(mesh, out, pre, tri_count=len(tris), src=src)
             if skins:
                 sk = skins[0]
                 clusters = _items(sk.clusters)
@@ -181,6 +273,8 @@ def _scene(scene, req: dict) -> dict:
                 out[pre + "w_value"] = np.concatenate(ww) if ww else np.zeros(0)
             k += 1
     out["num_instances"] = np.array(k)
+    if req.get("look"):
+        _scene_look(scene, out)
 
     stacks = _items(scene.anim_stacks)
     out["stack_names"] = np.array([str(s.name) for s in stacks], dtype=str)

@@ -255,3 +255,105 @@ def read_pinocchio(skeleton_path: str | Path, attachment_path: str | Path | None
             raise InputError(f"{ap}: no weight rows")
         bw = np.array(vals)
     return PinocchioRig(joints, parents, bw)
+
+
+# ----------------------------------------------------------------------------------
+# OBJ with its look (MTL + textures)
+# ----------------------------------------------------------------------------------
+
+_IMAGE_EXT = {"image/png": ".png", "image/jpeg": ".jpg", "image/webp": ".webp", "image/bmp": ".bmp",
+              "image/tiff": ".tif", "image/x-tga": ".tga", "image/vnd-ms.dds": ".dds"}
+
+
+def _safe_name(s: str, fallback: str) -> str:
+    import re
+
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(s or "")).strip("._")
+    return s or fallback
+
+
+def write_obj_with_look(path: str | Path, verts: np.ndarray, faces: np.ndarray, look, comment: str = "") -> list[Path]:
+    """OBJ + MTL + texture files: the mesh's ``v`` lines as the plain OBJ has them, each
+    primitive's first UV set as ``vt`` (OBJ holds one), ``usemtl`` per primitive, and
+    ``PATH.mtl`` with the materials (Kd, d, Ke, PBR ``Pm``/``Pr``, ``map_Kd``, ``norm``,
+    ``map_Ke``), the images written as they came into ``textures/`` beside it.
+
+    Args:
+        verts: (V, 3) positions. faces: (F, 3) (used when ``look`` has no primitives).
+        look: :class:`autorig.io.materials.Look` over ``verts``.
+    Returns:
+        the files written besides ``path`` (MTL, textures).
+    """
+    path = Path(path)
+    v = np.asarray(verts, dtype=np.float64)
+    look.check(len(v))
+    mtl = path.with_suffix(".mtl")
+    tex_dir = path.parent / "textures"
+    written = [mtl]
+    image_files: dict[int, str] = {}
+    taken: set[str] = set()
+    for i, img in enumerate(look.images):
+        stem = _safe_name(img.name, f"image{i}")
+        name = stem + _IMAGE_EXT.get(img.mime, ".bin")
+        k = 1
+        while name in taken:
+            name = f"{stem}_{k}{_IMAGE_EXT.get(img.mime, '.bin')}"
+            k += 1
+        taken.add(name)
+        tex_dir.mkdir(exist_ok=True)
+        (tex_dir / name).write_bytes(img.data)
+        written.append(tex_dir / name)
+        image_files[i] = f"textures/{name}"
+    mat_names: list[str] = []
+    for i, m in enumerate(look.materials):
+        n = _safe_name(m.name, f"material{i}")
+        while n in mat_names:
+            n += f"_{i}"
+        mat_names.append(n)
+
+    def tex_file(ref) -> str | None:
+        if ref is None or not 0 <= ref.index < len(look.textures):
+            return None
+        return image_files.get(look.textures[ref.index].image)
+
+    lines = []
+    need_default = False
+    for i, m in enumerate(look.materials):
+        c = m.base_color_factor
+        lines += [f"newmtl {mat_names[i]}", f"Kd {c[0]:.6g} {c[1]:.6g} {c[2]:.6g}", f"d {c[3]:.6g}",
+                  f"Ke {m.emissive_factor[0]:.6g} {m.emissive_factor[1]:.6g} {m.emissive_factor[2]:.6g}",
+                  f"Pm {m.metallic_factor:.6g}", f"Pr {m.roughness_factor:.6g}", "illum 2"]
+        for key, ref in (("map_Kd", m.base_color_texture), ("norm", m.normal_texture),
+                         ("map_Ke", m.emissive_texture)):
+            f = tex_file(ref)
+            if f:
+                lines.append(f"{key} {f}")
+        lines.append("")
+    body = []
+    vt_off = 1
+    for p in look.primitives:
+        body.append(f"o {_safe_name(p.mesh_name, 'part')}")
+        if p.material is not None:
+            body.append(f"usemtl {mat_names[p.material]}")
+        else:
+            need_default = True
+            body.append("usemtl default")
+        vi = p.verts_index[p.faces] + 1
+        if 0 in p.uvs:
+            uv = np.asarray(p.uvs[0], dtype=np.float64)
+            body.append("\n".join(f"vt {a:.7g} {1.0 - b:.7g}" for a, b in uv))
+            ti = p.faces + vt_off
+            vt_off += len(uv)
+            body.append("\n".join(f"f {a}/{d} {b}/{e} {c}/{f}" for (a, b, c), (d, e, f) in zip(vi, ti)))
+        else:
+            body.append("\n".join(f"f {a} {b} {c}" for a, b, c in vi))
+    if need_default:
+        lines += ["newmtl default", "Kd 0.8 0.8 0.8", "d 1", "Pm 0", "Pr 0.9", "illum 2", ""]
+    mtl.write_text("# autorig materials\n" + "\n".join(lines))
+    with open(path, "w") as fh:
+        if comment:
+            fh.write(f"# {comment}\n")
+        fh.write(f"mtllib {mtl.name}\n")
+        np.savetxt(fh, v, fmt="v %.9g %.9g %.9g")
+        fh.write("\n".join(body) + "\n")
+    return written

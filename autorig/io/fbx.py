@@ -49,11 +49,12 @@ def _run(path: str | Path, request: dict) -> dict[str, np.ndarray]:
             return {k: z[k] for k in z.files}
 
 
-def read_fbx_scene(path: str | Path, anim: bool = True) -> dict[str, np.ndarray]:
+def read_fbx_scene(path: str | Path, anim: bool = True, look: bool = False) -> dict[str, np.ndarray]:
     """Nodes, mesh instances (geometry, default-pose skinned positions, skin clusters),
     bind poses and, with ``anim``, every animation stack sampled at the file frame rate
-    (per-node local 4x4 matrices per frame). Keys are documented in the worker."""
-    return _run(path, {"mode": "scene", "anim": bool(anim)})
+    (per-node local 4x4 matrices per frame); with ``look``, per-corner UVs and colours,
+    triangle materials, materials and textures. Keys are documented in the worker."""
+    return _run(path, {"mode": "scene", "anim": bool(anim), "look": bool(look)})
 
 
 def evaluate_fbx_posed(path: str | Path, queries: list[tuple[int, float]]) -> list[dict[str, np.ndarray]]:

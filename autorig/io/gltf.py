@@ -152,6 +152,8 @@ def write_rigged_glb(
     animations: list[GltfAnimation] | None = None,
     joint_names: list[str] | None = None,
     mesh_name: str = "Character",
+    look=None,
+    normals: list[np.ndarray] | None = None,
 ) -> None:
     """Write a skinned character as one GLB (atomically).
 
@@ -161,6 +163,12 @@ def write_rigged_glb(
         bind_joints: (22, 3) bind joint positions.
         animations: clips of local rotations (T, 22, 3, 3) and Hips positions (T, 3).
         joint_names: node names, default ``mixamorig:Hips`` ... (the 22 Mixamo names).
+        look: the input's :class:`autorig.io.materials.Look` over ``verts``: each of its
+            primitives is written with its own vertices (``verts``/``weights`` rows of its
+            ``verts_index``), UV sets, colours and material, one glTF mesh per input mesh,
+            with the images embedded. None or a plain look: one primitive, grey material.
+        normals: per look primitive, (n, 3) bind-pose unit normals (default: smooth
+            normals of ``verts``, shared across seams).
     """
     from autorig.skeleton import PARENTS, mixamo_names
 
@@ -183,27 +191,38 @@ def write_rigged_glb(
         raise InputError("write_rigged_glb: vertices must be finite")
 
     b = _Builder()
-    pos = b.add(verts.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER, minmax=True)
-    nrm = b.add(_vertex_normals(verts, faces), _FLOAT, "VEC3", _ARRAY_BUFFER)
-    jidx, jw = _top4(weights)
-    jo = b.add(jidx, _UBYTE if jidx.dtype == np.uint8 else _USHORT, "VEC4", _ARRAY_BUFFER)
-    wo = b.add(jw, _FLOAT, "VEC4", _ARRAY_BUFFER)
-    ind = b.add(faces.reshape(-1).astype(np.uint32), _UINT, "SCALAR", _ELEMENT_ARRAY_BUFFER, minmax=True)
+    if look is not None and not getattr(look, "is_plain", True):
+        from autorig.io.look_gltf import add_look
+
+        meshes, look_doc = add_look(b, look, verts, weights, normals, mesh_name)
+    else:
+        pos = b.add(verts.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER, minmax=True)
+        nrm = b.add(_vertex_normals(verts, faces), _FLOAT, "VEC3", _ARRAY_BUFFER)
+        jidx, jw = _top4(weights)
+        jo = b.add(jidx, _UBYTE if jidx.dtype == np.uint8 else _USHORT, "VEC4", _ARRAY_BUFFER)
+        wo = b.add(jw, _FLOAT, "VEC4", _ARRAY_BUFFER)
+        ind = b.add(faces.reshape(-1).astype(np.uint32), _UINT, "SCALAR", _ELEMENT_ARRAY_BUFFER, minmax=True)
+        meshes = [{"name": mesh_name, "primitives": [{
+            "attributes": {"POSITION": pos, "NORMAL": nrm, "JOINTS_0": jo, "WEIGHTS_0": wo},
+            "indices": ind, "mode": 4, "material": 0}]}]
+        look_doc = {"materials": [{"name": "default", "pbrMetallicRoughness": {
+            "baseColorFactor": [0.8, 0.8, 0.8, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.9}}]}
     ibm = np.tile(np.eye(4, dtype=np.float32), (J, 1, 1))
     ibm[:, :3, 3] = -bind
     ibm_acc = b.add(np.transpose(ibm, (0, 2, 1)).reshape(J, 16), _FLOAT, "MAT4")  # column-major
 
-    # Nodes: 0 = mesh, 1 + j = joint j.
-    nodes: list[dict] = [{"name": mesh_name, "mesh": 0, "skin": 0}]
+    # Nodes: one per mesh (all skinned by skin 0), then M + j = joint j.
+    M = len(meshes)
+    nodes: list[dict] = [{"name": m["name"], "mesh": i, "skin": 0} for i, m in enumerate(meshes)]
     for j in range(J):
         p = PARENTS[j]
         off = bind[j] - (bind[p] if p >= 0 else 0.0)
         nodes.append({"name": names[j], "translation": [float(x) for x in off]})
     for j in range(J):
-        kids = [1 + c for c in range(J) if PARENTS[c] == j]
+        kids = [M + c for c in range(J) if PARENTS[c] == j]
         if kids:
-            nodes[1 + j]["children"] = kids
-    root = 1 + PARENTS.index(-1)
+            nodes[M + j]["children"] = kids
+    root = M + PARENTS.index(-1)
 
     anims = []
     for a in animations or []:
@@ -225,7 +244,7 @@ def write_rigged_glb(
         for j in range(J):
             out = b.add(q[:, j], _FLOAT, "VEC4")
             samplers.append({"input": t_acc, "output": out, "interpolation": "LINEAR"})
-            channels.append({"sampler": len(samplers) - 1, "target": {"node": 1 + j, "path": "rotation"}})
+            channels.append({"sampler": len(samplers) - 1, "target": {"node": M + j, "path": "rotation"}})
         out = b.add(rp.astype(np.float32), _FLOAT, "VEC3")
         samplers.append({"input": t_acc, "output": out, "interpolation": "LINEAR"})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": root, "path": "translation"}})
@@ -234,14 +253,11 @@ def write_rigged_glb(
     doc = {
         "asset": {"version": "2.0", "generator": "autorig"},
         "scene": 0,
-        "scenes": [{"nodes": [0, root]}],
+        "scenes": [{"nodes": list(range(M)) + [root]}],
         "nodes": nodes,
-        "meshes": [{"name": mesh_name, "primitives": [{
-            "attributes": {"POSITION": pos, "NORMAL": nrm, "JOINTS_0": jo, "WEIGHTS_0": wo},
-            "indices": ind, "mode": 4, "material": 0}]}],
-        "materials": [{"name": "default", "pbrMetallicRoughness": {
-            "baseColorFactor": [0.8, 0.8, 0.8, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.9}}],
-        "skins": [{"joints": [1 + j for j in range(J)], "inverseBindMatrices": ibm_acc, "skeleton": root}],
+        "meshes": meshes,
+        **look_doc,
+        "skins": [{"joints": [M + j for j in range(J)], "inverseBindMatrices": ibm_acc, "skeleton": root}],
         "accessors": b.accessors,
         "bufferViews": b.views,
         "buffers": [{"byteLength": len(b.blob) + (-len(b.blob)) % 4}],

@@ -28,12 +28,15 @@ class Mesh:
         up_axis: the file's up axis ("Y", "-Z", ...) or "unknown" when the format does
             not record one (use :func:`guess_up_axis`).
         source: the path it was read from.
+        look: the primitives, UVs, colours, materials and textures over these vertices
+            (:class:`autorig.io.materials.Look`), or None where the format has none.
     """
 
     verts: np.ndarray
     faces: np.ndarray
     up_axis: str = "unknown"
     source: str = ""
+    look: object = None
 
     @property
     def num_vertices(self) -> int:
@@ -180,12 +183,21 @@ def load_mesh(path: str | Path) -> Mesh:
         )
     if path.stat().st_size == 0:
         raise InputError(f"{path}: the file is empty")
-    if suffix == ".fbx":
+    from autorig.io.look_readers import read_with_look
+
+    # The look readers return (verts, faces, up, look): glTF as its scene draws it (skins
+    # applied), FBX and OBJ with their UVs, materials and textures.
+    loaded = read_with_look(path, suffix)
+    if loaded is not None:
+        verts, faces, up, look = loaded
+    elif suffix == ".fbx":
         verts, faces, up = _load_fbx(path)
+        look = None
     else:
         verts, faces, up = _load_trimesh(path)
+        look = None
     verts, faces = validate_mesh(verts, faces, str(path))
-    return Mesh(verts=verts, faces=faces, up_axis=up, source=str(path))
+    return Mesh(verts=verts, faces=faces, up_axis=up, source=str(path), look=look)
 
 
 def connected_components(verts: np.ndarray, faces: np.ndarray, merge_tol: float = 0.0) -> int:
