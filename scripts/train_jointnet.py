@@ -111,6 +111,10 @@ def main(argv=None) -> int:
     bs = int(tc["batch_size"])
     train_loader, train_sampler = common.make_loader(train_ds, bs, rt, shuffle=True, seed=cfg["seed"],
                                                      collate_fn=collate_dense, num_workers=dc["num_workers"])
+    if tc.get("val_max_batches") is not None:
+        # a fixed subset spread over the split and shared between anny and real characters
+        n_val = int(tc["val_max_batches"]) * bs * rt.world_size
+        val_ds = torch.utils.data.Subset(val_ds, common.spread_subset([val_ds.kinds[s] for s, _ in val_ds.index], n_val))
     val_loader, _ = common.make_loader(val_ds, bs, rt, shuffle=False, seed=cfg["seed"], collate_fn=collate_dense)
     spe = common.steps_per_epoch(len(train_ds), bs, rt)
 

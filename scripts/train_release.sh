@@ -1,22 +1,27 @@
 #!/usr/bin/env bash
-# Rebuild the CPU dataset and retrain the three shipped networks from scratch, then
-# export them into autorig/weights/. Every step resumes after a kill: re-run the script.
+# Build the release dataset (configs/data/cpu_real.yaml: anny bodies plus the real rigged
+# characters of ../shared at 40 % of the samples) and retrain the three shipped networks from
+# scratch, then export them into autorig/weights/. Every step resumes after a kill: re-run the
+# script (the build skips finished shards, the trainers continue from last.pt).
+# The weights shipped before it came from configs/data/cpu.yaml: DATA_CONFIG=configs/data/cpu.yaml.
 #
 #   bash scripts/train_release.sh [DATA_DIR] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   LIMIT        characters of configs/data/cpu.yaml to build (default: all)
+#   DATA_CONFIG  the data config (default configs/data/cpu_real.yaml)
+#   LIMIT        characters of the data config to build (default: all)
 #   JN_EPOCHS    JointNet epochs;  SK_EPOCHS SkinNet epochs;  RN_EPOCHS RotNet epochs
 #   THREADS      torch threads per trainer
 set -euo pipefail
 cd "$(dirname "$0")/.."
-DATA=${1:-datasets/cpu}
+DATA=${1:-datasets/cpu_real}
+DATA_CONFIG=${DATA_CONFIG:-configs/data/cpu_real.yaml}
 RUNS=${2:-runs/release}
 THREADS=${THREADS:-1}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 
-python scripts/build_dataset.py --config configs/data/cpu.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+python scripts/build_dataset.py --config "$DATA_CONFIG" --out "$DATA" "${LIMIT_ARG[@]}"
 
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
 
@@ -31,7 +36,8 @@ python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$RUNS/sk
   data.root="$DATA" out_dir="$RUNS/skinnet" threads="$THREADS" train.epochs="${SK_EPOCHS:-2}" train.val_every_steps=400
 wait "$jn"
 
-# the decoder's few weights are chosen on the validation split (never the test split)
+# the decoder's few weights are chosen on the validation split (never the test split), on the mean
+# of the anny and real characters' MPJPE (--samples poses of each kind)
 python scripts/tune_decoder.py --checkpoint "$RUNS/jointnet/best.pt" "$RUNS/jointnet/last.pt" --data "$DATA" --samples 64 \
   --out "$RUNS/jointnet/tuned.pt"
 python scripts/export_weights.py --jointnet "$RUNS/jointnet/tuned.pt" --rotnet "$RUNS/rotnet/best.pt" \

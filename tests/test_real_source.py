@@ -277,8 +277,8 @@ def test_jointnet_loss_leaves_masked_joints_out():
     # moving a masked joint's target changes nothing
     hm2 = hm.clone()
     hm2[1, TOES] += 3.0
-    assert float(jointnet_loss(out, hm2, 1.0, integral_weight=0.5, joint_mask=mask).total) == pytest.approx(
-        float(masked.total), abs=1e-7)
+    moved = jointnet_loss(out, hm2, 1.0, integral_weight=0.5, joint_mask=mask).total.detach()
+    assert float(moved) == pytest.approx(float(masked.total.detach()), abs=1e-7)
 
 
 def test_rotnet_loss_leaves_masked_joints_out():
@@ -504,3 +504,30 @@ def test_tiny_real_build_on_shared_data(shared_data, tmp_path):
     assert sorted(placed) == sorted(m["placed_joints"]["rig_quaternius_rig__Goblin"])
     hum = load_shard(tmp_path / "ds" / "test" / "rig_mixamo_named__AnimatedHuman.npz")
     assert not hum["joint_placed"].any()  # a Mixamo rig has its toes
+
+
+def test_validation_subset_is_shared_between_kinds():
+    from autorig.train.common import spread_subset
+
+    kinds = [0] * 90 + [1] * 10
+    idx = spread_subset(kinds, 20)
+    assert len(idx) == 20 and idx == sorted(set(idx))
+    assert sum(1 for i in idx if kinds[i] == 1) == 10 and idx[0] == 0 and idx[-1] == 99
+    idx = spread_subset(kinds, 30)  # the small kind gives what it lacks to the other
+    assert sum(1 for i in idx if kinds[i] == 1) == 10 and len(idx) == 30
+    assert spread_subset(kinds, 500) == list(range(100))
+
+
+def test_metric_logger_extends_an_older_header_on_resume(tmp_path):
+    import csv
+
+    from autorig.train.logger import MetricLogger
+
+    log = MetricLogger(tmp_path, tensorboard=False)
+    log.log({"epoch": 0, "val_mpjpe": 0.5}, 1)
+    log.close()
+    log = MetricLogger(tmp_path, tensorboard=False, resume=True)
+    log.log({"epoch": 1, "val_mpjpe": 0.4, "val/real/mpjpe": 0.7}, 2)
+    rows = list(csv.DictReader(open(tmp_path / "metrics.csv", newline="")))
+    assert [r["val_mpjpe"] for r in rows] == ["0.5", "0.4"]
+    assert [r["val/real/mpjpe"] for r in rows] == ["", "0.7"] and float(rows[0]["epoch"]) == 0

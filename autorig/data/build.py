@@ -17,8 +17,9 @@ Per character (one task, one process):
 6. write the shard atomically (temp name, then ``os.replace``) with fixed zip
    timestamps, so the same seed gives byte-identical files.
 
-Splits are by character (a seeded permutation) and by motion clip (the pose sources
-split clips by id); the manifest records both.
+Splits are by character (a stable hash, or a fixed list by design for rigged files:
+:func:`plan_sources`) and by motion clip (the pose sources split clips by id); the
+manifest records both.
 """
 from __future__ import annotations
 

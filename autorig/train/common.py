@@ -180,3 +180,28 @@ def kind_rows(sums: dict, prefix: str, metrics: dict[str, str]) -> dict[str, flo
                 vals.append(v)
         out[f"{prefix}/kind_mean/{m}"] = sum(vals) / len(vals) if vals else float("nan")
     return out
+
+
+def spread_subset(kinds_of_items, n: int) -> list[int]:
+    """At most ``n`` item indices, evenly spaced within each source kind and shared equally
+    between the kinds present (a kind with fewer items gives the rest to the others), in
+    ascending order. Validation on the first N items would see only the shards that sort
+    first (``anny_*`` before ``rig_*``).
+
+    Args:
+        kinds_of_items: (N_items,) a kind code per item.
+    """
+    import numpy as np
+
+    k = np.asarray(kinds_of_items).reshape(-1)
+    if n >= len(k):
+        return list(range(len(k)))
+    groups = [np.nonzero(k == c)[0] for c in np.unique(k)]
+    groups.sort(key=len)
+    out: list[int] = []
+    left = int(n)
+    for i, g in enumerate(groups):
+        take = min(len(g), left // (len(groups) - i))
+        out += [int(g[j]) for j in np.unique(np.linspace(0, len(g) - 1, take).round().astype(int))] if take else []
+        left -= take
+    return sorted(out)

@@ -10,8 +10,9 @@ class MetricLogger:
     """Append rows of scalars to ``metrics.csv``; mirror them to TensorBoard.
 
     The CSV header is fixed by the first row written (or read back from an existing
-    file on resume); later rows with new keys are refused rather than silently
-    shifting columns.
+    file on resume). A later row with new keys (a run resumed from before the per-kind
+    ``val/<kind>/*`` columns) rewrites the file under the extended header, earlier rows
+    blank in the new columns, so no column ever shifts.
     """
 
     def __init__(self, out_dir: str | Path, enabled: bool = True, tensorboard: bool = True, resume: bool = False):
@@ -44,9 +45,17 @@ class MetricLogger:
             self.fields = list(row.keys())
             with open(self.path, "w", newline="") as f:
                 csv.writer(f).writerow(self.fields)
-        extra = set(row) - set(self.fields)
+        extra = [k for k in row if k not in self.fields]
         if extra:
-            raise ValueError(f"metrics {sorted(extra)} not in the CSV header {self.fields}")
+            with open(self.path, newline="") as f:
+                old = list(csv.DictReader(f))
+            self.fields = self.fields + extra
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            with open(tmp, "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=self.fields)
+                w.writeheader()
+                w.writerows(old)
+            os.replace(tmp, self.path)
         with open(self.path, "a", newline="") as f:
             csv.DictWriter(f, fieldnames=self.fields).writerow(row)
             f.flush()

@@ -7,8 +7,11 @@
 #   anny: 300 bodies x 10 poses                                  = 3,000 samples
 #   real: share 0.4 -> 0.4 / (1 - 0.4) x 3,000 = 2,000 samples over 56 files
 #         -> round(2,000 / 56) = 36 poses per character           = 2,016 samples (40.2 %)
-#   total 5,016 samples x 1.29 CPU-s ~ 1.8 CPU-hours (fewer poses per anny body and per-file loading put
-#   the per-character costs at a larger share; the manifest's timings give the measured figure).
+#   total 5,016 samples x 1.29 CPU-s ~ 1.8 CPU-hours.
+# Real characters cost about the same per sample: two of them (KayKit Knight, stylised; a Modular Women GLB)
+# x 12 poses measured 1.17 s SDF + geodesic per sample and ~2 s per character for loading and decimation
+# (load average 5.7), i.e. ~1.3 s per sample at 36 poses. The manifest's timings give the measured figure;
+# poses.per_character=9 (4,492 samples) is the fallback if a build runs over.
 # Without ../shared (a user's machine) the rigged source is optional: the build is the 3,000 anny samples
 # on random poses only, and the manifest lists the missing roots under "missing".
 name: cpu_real
