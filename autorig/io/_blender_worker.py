@@ -55,6 +55,46 @@ def _meshes(bpy, arm) -> list:
     return [o for o in bpy.data.objects if o.type == "MESH" and o not in shapes]
 
 
+def _upstream_image(link):
+    """The first Image Texture node feeding a link (breadth first), or None."""
+    seen, todo = set(), [link.from_node]
+    while todo:
+        n = todo.pop(0)
+        if n.as_pointer() in seen:
+            continue
+        seen.add(n.as_pointer())
+        if n.type == "TEX_IMAGE" and n.image is not None:
+            return n
+        for inp in n.inputs:
+            todo += [lk.from_node for lk in inp.links]
+    return None
+
+
+def _direct_textures(bpy) -> int:
+    """Link each texture straight into its Principled BSDF socket.
+
+    The glTF importer multiplies a base-colour or emissive texture by its factor (and by
+    the vertex colours) through Mix nodes; Blender's FBX exporter only recognises an
+    image wired directly to the socket and would drop the texture. FBX viewers show a
+    diffuse map as it is, so the texture alone is what the FBX should carry.
+    """
+    changed = 0
+    for mat in bpy.data.materials:
+        if not mat.use_nodes or mat.node_tree is None:
+            continue
+        tree = mat.node_tree
+        for node in [n for n in tree.nodes if n.type == "BSDF_PRINCIPLED"]:
+            for name, out in (("Base Color", "Color"), ("Emission Color", "Color"), ("Alpha", "Alpha")):
+                sock = node.inputs.get(name)
+                if sock is None or not sock.links or sock.links[0].from_node.type == "TEX_IMAGE":
+                    continue
+                img = _upstream_image(sock.links[0])
+                if img is not None:
+                    tree.links.new(img.outputs[out], sock)
+                    changed += 1
+    return changed
+
+
 def glb_to_fbx(bpy, req: dict) -> dict:
     _reset(bpy)
     _import(bpy, req["glb"])
@@ -62,6 +102,7 @@ def glb_to_fbx(bpy, req: dict) -> dict:
     if arm is None:
         raise ValueError("the GLB has no armature")
     _drop_bone_shapes(bpy, arm)
+    _direct_textures(bpy)
     arm.name = "Armature"
     arm.data.name = "Armature"
     sc = bpy.context.scene
