@@ -65,6 +65,18 @@ corrected by how the two rest poses differ:
 
 Output: :class:`RetargetedMotion` with ``local_rot`` (T, 22, 3, 3) for the
 target's bind skeleton (identity = bind T-pose) and ``root_pos`` (T, 3).
+
+Conventions and odd rests
+-------------------------
+Names the generic matcher reads wrongly get overrides per recognised convention
+(:func:`convention_map`: CMU's ASF names ``lfemur``/``lhumerus``/``lowerneck``,
+cgspeed's 3ds Max names where ``Shoulder`` is the upper arm, Reallusion CC_Base's
+``NeckTwist01`` neck and ``*ShareBone`` helpers); a convention applies only when
+all of its signature names are present. A file whose identity rest is no standing
+body -- offsets written in bone-local frames, so the legs point up, as CC_Base
+exports do -- is rebased onto its frame 0 first (:func:`upright_rest_motion`,
+exact: joint positions of every frame are unchanged). The source's up axis (Y, Z,
+...) and facing come from that rest pose, so a Z-up file needs no option.
 """
 from __future__ import annotations
 
