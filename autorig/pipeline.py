@@ -491,12 +491,19 @@ class Pipeline:
         max_vertices: meshes with more vertices run the networks on a decimated copy.
         resolution: SDF grid resolution; None uses the one JointNet was trained at.
         threads: torch intra-op threads, set when the networks load (None leaves torch's setting).
+        overlap: in :meth:`run`, compute on a second thread what does not wait for the
+            networks (SkinNet's neighbour tables, the weight transfer's closest points,
+            the mirrored half of JointNet's test-time views) while the main thread runs
+            the SDF and the networks. The results are bit-identical either way; it
+            shortens a rig where a second core is free, and is best off where every
+            core already has a rig of its own (``autorig rig --jobs`` as many as cores).
     """
 
     def __init__(self, weights: str | Path | None = None, device: str = "cpu", max_vertices: int = 8000,
-                 resolution: int | None = None, threads: int | None = None):
+                 resolution: int | None = None, threads: int | None = None, overlap: bool = True):
         self.weights = weights
         self.threads = threads
+        self.overlap = bool(overlap)
         self.device = device
         self.max_vertices = int(max_vertices)
         if self.max_vertices < 100:
@@ -575,9 +582,12 @@ class Pipeline:
                                f"resolution {self.resolution}); autorig needs a body with volume")
         return SDFStage(sdf, inside)
 
-    def joints(self, sdf: SDFStage) -> Joints:
-        """Stage 3: JointNet."""
-        pos, conf = self.models.predict_joints(sdf.sdf)
+    def joints(self, sdf: SDFStage, pool=None) -> Joints:
+        """Stage 3: JointNet (``pool``: an executor for the mirrored test-time views, see ``overlap``)."""
+        if pool is not None and isinstance(self.models, Models):
+            pos, conf = self.models.predict_joints(sdf.sdf, pool=pool)
+        else:
+            pos, conf = self.models.predict_joints(sdf.sdf)
         return Joints(np.asarray(pos, dtype=np.float64), np.asarray(conf, dtype=np.float64))
 
     def rotations(self, prep: PreparedMesh, sdf: SDFStage, joints: Joints) -> Rotations:
@@ -599,24 +609,30 @@ class Pipeline:
         d = bone_distances(prep.work_verts, sdf.sdf, joints.positions)
         return BoneDistances(np.asarray(d, dtype=np.float32))
 
-    def skin(self, prep: PreparedMesh, feats: BoneDistances, joints: Joints) -> Weights:
-        """Stage 7: SkinNet on the working mesh, filtered (``full`` is filled by :meth:`transfer`)."""
+    def skin(self, prep: PreparedMesh, feats: BoneDistances, joints: Joints, tables=None) -> Weights:
+        """Stage 7: SkinNet on the working mesh, filtered (``full`` is filled by :meth:`transfer`).
+
+        ``tables``: :func:`skinnet_tables` of the working mesh, when already computed."""
         from autorig.geometry.kinematics import filter_weights
 
+        kw = {"tables": tables} if tables is not None and isinstance(self.models, Models) else {}
         raw = np.asarray(self.models.predict_weights(prep.work_verts, prep.work_faces, feats.values,
-                                                     joints=joints.positions), dtype=np.float64)
+                                                     joints=joints.positions, **kw), dtype=np.float64)
         work = filter_weights(raw)
         return Weights(raw, work, work[prep.base_index] if not prep.decimated else None)
 
-    def transfer(self, prep: PreparedMesh, weights: Weights) -> Weights:
-        """Stage 7b: carry the working-mesh weights to every original vertex."""
+    def transfer(self, prep: PreparedMesh, weights: Weights, geometry=None) -> Weights:
+        """Stage 7b: carry the working-mesh weights to every original vertex.
+
+        ``geometry``: :func:`transfer_geometry` of the working mesh at the base vertices,
+        when already computed (it does not depend on the weights)."""
         from autorig.geometry.kinematics import filter_weights
 
         work = weights.work
         if prep.decimated:
-            from autorig.geometry.mesh_ops import transfer_weights
-
-            base = np.asarray(transfer_weights(prep.work_verts, prep.work_faces, work, prep.base_verts))
+            corners, bary = geometry if geometry is not None else transfer_geometry(
+                prep.work_verts, prep.work_faces, prep.base_verts)
+            base = apply_transfer(corners, bary, work)
             # Barycentric blends of filtered rows can hold up to 9 influences; filter again
             # so every vertex obeys the same 3-influence rule the exporters assume.
             base = filter_weights(np.clip(base, 0.0, None))
@@ -664,6 +680,14 @@ class Pipeline:
             look=prep.look,
         )
 
+    def _helper(self):
+        """The one helper thread of ``overlap`` (made once per pipeline)."""
+        if getattr(self, "_pool", None) is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="autorig-overlap")
+        return self._pool
+
     # ------------------------------------------------------------------ all of it
 
     def run(self, mesh_or_path, up_axis: str | None = None) -> RigResult:
@@ -676,10 +700,18 @@ class Pipeline:
         warnings = _mesh_warnings(prep.stats, self.max_vertices)
         with _timed(t, "models"):
             _ = self.models
+        pool = self._helper() if self.overlap and isinstance(self.models, Models) else None
+        tables = transfer = None
+        if pool is not None:
+            # Neither depends on the networks: the second thread does them during the SDF.
+            tables = pool.submit(skinnet_tables, prep.work_verts, prep.work_faces,
+                                 int(self.models.skinnet.hparams.get("knn", 8)))
+            if prep.decimated:
+                transfer = pool.submit(transfer_geometry, prep.work_verts, prep.work_faces, prep.base_verts)
         with _timed(t, "sdf"):
             sdf = self.voxelise(prep)
         with _timed(t, "jointnet"):
-            joints = self.joints(sdf)
+            joints = self.joints(sdf, pool=pool)
         with _timed(t, "rotnet"):
             rots = self.rotations(prep, sdf, joints)
         with _timed(t, "bind"):
@@ -687,10 +719,10 @@ class Pipeline:
         with _timed(t, "geodesic"):
             feats = self.features(prep, sdf, joints)
         with _timed(t, "skinnet"):
-            weights = self.skin(prep, feats, joints)
+            weights = self.skin(prep, feats, joints, tables=tables.result() if tables is not None else None)
         if prep.decimated:
             with _timed(t, "transfer"):
-                weights = self.transfer(prep, weights)
+                weights = self.transfer(prep, weights, geometry=transfer.result() if transfer is not None else None)
         with _timed(t, "unpose"):
             unposed = self.unpose(prep, skel, rots, weights)
         with _timed(t, "finish"):
@@ -990,8 +1022,10 @@ class Models:
                 raise InputError(f"cannot load the {net} checkpoint {states[net]}: {_short(e)}") from None
         return cls(nets["jointnet"], nets["rotnet"], nets["skinnet"], device, source)
 
-    def predict_joints(self, sdf) -> tuple[np.ndarray, np.ndarray]:
-        """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,)."""
+    def predict_joints(self, sdf, pool=None) -> tuple[np.ndarray, np.ndarray]:
+        """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,).
+
+        ``pool``: an executor that runs the mirrored half of the test-time views (same result)."""
         import torch
 
         from autorig.models.joint_decode import decode_joints
@@ -1006,7 +1040,10 @@ class Models:
         x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
         dec = getattr(self.jointnet, "decode", None) or {}   # how this network's heatmaps are read
         with torch.inference_mode():
-            logits = tta_logits(self.jointnet, x) if dec.get("tta") else self.jointnet(x)[-1]
+            if dec.get("tta"):
+                logits = tta_logits(self.jointnet, x) if pool is None else tta_logits_overlapped(self.jointnet, x, pool)
+            else:
+                logits = self.jointnet(x)[-1]
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
         pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
                             dec)[0]
@@ -1027,29 +1064,111 @@ class Models:
         return u @ vt
 
     def predict_weights(self, verts: np.ndarray, faces: np.ndarray, bone_dist: np.ndarray,
-                        joints: np.ndarray) -> np.ndarray:
-        """Working mesh (W, 3)/(G, 3), bone distances (W, 26), joints (22, 3) -> weights (W, 22)."""
+                        joints: np.ndarray, tables=None) -> np.ndarray:
+        """Working mesh (W, 3)/(G, 3), bone distances (W, 26), joints (22, 3) -> weights (W, 22).
+
+        ``tables``: :func:`skinnet_tables` of the mesh, when already computed."""
         import torch
 
         from autorig.models.skinnet import collate_graphs
 
         hp = self.skinnet.hparams
         g = collate_graphs([skinnet_item(verts, faces, bone_dist, joints, int(hp.get("knn", 8)),
-                                         float(hp.get("tau", 0.02)))])["graph"].to(self.device)
+                                         float(hp.get("tau", 0.02)), tables=tables)])["graph"].to(self.device)
         with torch.inference_mode():
             logp = self.skinnet(g)
         return logp.double().exp().cpu().numpy()
 
 
-def skinnet_item(verts, faces, bone_dist, joints, knn: int, tau: float) -> dict:
-    """One mesh's SkinNet input, built exactly as :class:`autorig.train.datasets.SkinNetDataset` builds it."""
-    from autorig.geometry.mesh_ops import mesh_edges
-    from autorig.models.skinnet import knn_neighbours, mesh_neighbours, vertex_features
+def skinnet_item(verts, faces, bone_dist, joints, knn: int, tau: float, tables=None) -> dict:
+    """One mesh's SkinNet input, built exactly as :class:`autorig.train.datasets.SkinNetDataset` builds it.
+
+    ``tables``: ``skinnet_tables(verts, faces, knn)``, when already computed."""
+    from autorig.models.skinnet import vertex_features
 
     verts = np.asarray(verts, dtype=np.float64)
-    return {"x": vertex_features(verts, bone_dist, joints, tau),
-            "mesh_nbr": mesh_neighbours(np.asarray(mesh_edges(faces)), len(verts)),
-            "knn_nbr": knn_neighbours(verts, knn)}
+    mesh_nbr, knn_nbr = tables if tables is not None else skinnet_tables(verts, faces, knn)
+    return {"x": vertex_features(verts, bone_dist, joints, tau), "mesh_nbr": mesh_nbr, "knn_nbr": knn_nbr}
+
+
+def skinnet_tables(verts, faces, knn: int) -> tuple[np.ndarray, np.ndarray]:
+    """SkinNet's neighbour tables of a mesh (they depend on the mesh alone, not on the joints).
+
+    Returns ``(mesh_nbr (V, D), knn_nbr (V, knn + 1))`` as :func:`skinnet_item` uses them."""
+    from autorig.geometry.mesh_ops import mesh_edges
+    from autorig.models.skinnet import knn_neighbours, mesh_neighbours
+
+    verts = np.asarray(verts, dtype=np.float64)
+    return mesh_neighbours(np.asarray(mesh_edges(faces)), len(verts)), knn_neighbours(verts, knn)
+
+
+def transfer_geometry(src_verts, src_faces, dst_points) -> tuple[np.ndarray, np.ndarray]:
+    """The weights-independent half of :func:`autorig.geometry.mesh_ops.transfer_weights`.
+
+    Args:
+        src_verts: (V, 3); src_faces: (F, 3); dst_points: (N, 3).
+    Returns:
+        corners (N, 3) int64: the source triangle nearest each point, and bary (N, 3):
+        the barycentrics of the closest point on it, clipped and renormalised exactly as
+        ``transfer_weights`` does, so ``apply_transfer(corners, bary, W)`` equals
+        ``transfer_weights(src_verts, src_faces, W, dst_points)``.
+    """
+    import trimesh
+
+    from autorig.geometry.mesh_ops import closest_surface_points
+
+    src_verts = np.asarray(src_verts, dtype=np.float64)
+    src_faces = np.asarray(src_faces, dtype=np.int64)
+    dst_points = np.asarray(dst_points, dtype=np.float64).reshape(-1, 3)
+    if len(dst_points) == 0:
+        return np.zeros((0, 3), dtype=np.int64), np.zeros((0, 3))
+    closest, tri = closest_surface_points(src_verts, src_faces, dst_points)
+    corners = src_faces[tri]
+    bary = trimesh.triangles.points_to_barycentric(src_verts[corners], closest)
+    bary = np.clip(np.nan_to_num(bary, nan=1.0 / 3.0), 0.0, None)
+    bary /= np.maximum(bary.sum(1, keepdims=True), 1e-12)
+    return corners, bary
+
+
+def apply_transfer(corners: np.ndarray, bary: np.ndarray, src_weights: np.ndarray) -> np.ndarray:
+    """(N, J) weights at the points of :func:`transfer_geometry` from source weights (V, J)."""
+    src_weights = np.asarray(src_weights, dtype=np.float64)
+    if len(corners) == 0:
+        return np.zeros((0, src_weights.shape[1]))
+    return np.einsum("nc,ncj->nj", bary, src_weights[corners])
+
+
+def tta_logits_overlapped(model, x, pool):
+    """:func:`autorig.models.jointnet.tta_logits` with its mirrored half on ``pool``'s thread.
+
+    The two halves are the same forward passes as there, and the eight views are summed
+    in the same order, so the logits are bit-identical (tests/test_pipeline_overlap.py
+    checks it against ``tta_logits``); with one torch thread per caller, the halves
+    then run on two cores.
+    """
+    import torch
+
+    from autorig.models.jointnet import _turn
+    from autorig.skeleton import FLIP_PERMUTATION
+
+    def half(mirror: bool):
+        # inference_mode is per thread: the caller's does not reach the pool's thread.
+        with torch.inference_mode():
+            xm = torch.flip(x, dims=[-3]) if mirror else x
+            return model(torch.cat([_turn(xm, k) for k in range(4)]))[-1].float()
+
+    mirrored = pool.submit(half, True)
+    outs = [half(False), mirrored.result()]
+    flip = torch.as_tensor(FLIP_PERMUTATION, device=x.device)
+    acc = None
+    for mirror, out in zip((False, True), outs):
+        out = out.reshape(4, x.shape[0], *out.shape[1:])
+        for k in range(4):
+            o = _turn(out[k], 4 - k)
+            if mirror:
+                o = torch.flip(o, dims=[-3])[:, flip]
+            acc = o if acc is None else acc + o
+    return acc / 8.0
 
 
 def _default_weights():

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -156,7 +157,9 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
 
     options = {"weights": args.weights, "device": args.device, "max_vertices": args.max_vertices,
                "resolution": args.resolution, "threads": worker_threads(args.jobs, args.threads),
-               "formats": formats, "up_axis": args.up_axis, "title": args.title}
+               "formats": formats, "up_axis": args.up_axis, "title": args.title,
+               # A worker per core leaves no core for a rig's helper thread (Pipeline.overlap).
+               "overlap": args.jobs < (os.cpu_count() or 1)}
     if args.threads is not None:
         thread_count(args)  # the same check as a single rig
     t0 = time.perf_counter()

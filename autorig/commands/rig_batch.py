@@ -157,7 +157,8 @@ def init_worker(options: dict) -> None:
     from autorig.pipeline import Pipeline
 
     pipe = Pipeline(weights=options["weights"], device=options["device"], max_vertices=options["max_vertices"],
-                    resolution=options["resolution"], threads=options["threads"])
+                    resolution=options["resolution"], threads=options["threads"],
+                    overlap=options.get("overlap", True))
     _WORKER.update(options=options, pipeline=pipe)
     try:
         _ = pipe.models  # networks load here, before the first mesh, not inside its timing
