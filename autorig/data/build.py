@@ -744,6 +744,16 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
     t0 = time.perf_counter()
     char = make_task_character(task, rng_char)
     timings["character"] += time.perf_counter() - t0
+    if cfg.get("augment"):
+        # Game-asset randomisation, once per character (all poses share its rest mesh), from
+        # a generator of its own; without an ``augment:`` section nothing here draws a number.
+        from autorig.data.augment import augment_character
+
+        t0 = time.perf_counter()
+        char, _ = augment_character(char, np.random.default_rng(seed.spawn(1)[0]), cfg["augment"],
+                                    max_vertices=int(cfg["mesh"]["max_vertices"]), kind=task.kind,
+                                    sdf_resolution=int(cfg["sdf"]["resolution"]))
+        timings["augment"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     v_rest, faces, weights = decimate_character(char, int(cfg["mesh"]["max_vertices"]))

@@ -151,6 +151,13 @@ def _style_heroic(rng):
     )
 
 
+def _style_big_hands_feet(rng):
+    # Leaf parts scale about their joint; a foot also lengthens (toe offset) and thickens about its axis.
+    foot = _u(rng, 1.15, 1.5)
+    return ({"ToeBase": foot},
+            {"Hand": _u(rng, 1.3, 1.8), "Foot": foot, "ToeBase": _u(rng, 1.1, 1.4)})
+
+
 def _style_random(rng):
     length = {n: _u(rng, 0.85, 1.2) for n in ("Spine", "Spine1", "Spine2", "Neck", "Head", "Shoulder",
                                                "Arm", "ForeArm", "Hand", "UpLeg", "Leg", "Foot")}
@@ -292,14 +299,14 @@ def _coat(char, rng):
     return thick_shell(char.rest_verts, char.faces, region, gap + th, gap)
 
 
-def _skirt(char, rng):
+def _skirt_rings(char, rng, S: int = 32, R: int = 14) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Outer and inner rings (each (S, 3), hips down) of a flared skirt around both legs."""
     b = char.rest_joints
     v = char.rest_verts
     top = b[J["Hips"], 1] + _u(rng, -0.02, 0.06)
     knee = b[J["LeftLeg"], 1]
     ankle = b[J["LeftFoot"], 1]
     bottom = _u(rng, ankle + 0.02, knee + 0.05) if rng.random() < 0.6 else _u(rng, knee - 0.05, knee + 0.1)
-    S, R = 32, 14
     ys = np.linspace(top, bottom, R)
     legs = v[(char.weights[:, [J["Hips"], J["LeftUpLeg"], J["RightUpLeg"], J["LeftLeg"], J["RightLeg"],
                               J["Spine"]]].sum(1) > 0.5)]
@@ -322,6 +329,11 @@ def _skirt(char, rng):
         ringi = np.stack([cx + (ex - th) * np.cos(ang), np.full(S, y), cz + (ez - th) * np.sin(ang)], 1)
         outer.append(ring)
         inner.append(ringi)
+    return outer, inner
+
+
+def _skirt(char, rng):
+    outer, inner = _skirt_rings(char, rng)
     verts, faces = _ring_tube(outer, inner)
     return verts, _fix_orientation(verts, faces)
 
@@ -431,12 +443,15 @@ _ATTACH = {
 }
 
 
-def add_outfit(char: Character, items: list[str], rng: np.random.Generator) -> tuple[Character, dict]:
+def add_outfit(char: Character, items: list[str], rng: np.random.Generator,
+               rebind: bool = True) -> tuple[Character, dict]:
     """Append outfit shells; each takes the weights of the nearest body surface.
 
     Args:
         char: bind-pose character (the body).
         items: names from :data:`OUTFIT_MIX`.
+        rebind: renormalise to the bind frame (height 1, feet at 0) afterwards; without
+            it the body's vertices and joints are returned exactly as given.
     Returns:
         (character with the added shells, recipe details).
     """
@@ -487,6 +502,8 @@ def add_outfit(char: Character, items: list[str], rng: np.random.Generator) -> t
     V = np.concatenate(verts)
     F = np.concatenate(faces)
     W = normalise_weights(np.concatenate(weights))
+    if not rebind:
+        return char.replace(rest_verts=V, faces=F, weights=W), details
     bverts, bjoints, _ = to_bind_frame(V, char.rest_joints)
     return char.replace(rest_verts=bverts, faces=F, weights=W, rest_joints=bjoints), details
 
