@@ -363,17 +363,27 @@ class _Browser:
 
 
 @pytest.fixture(scope="module")
-def page(server):
+def browser():
     exe = _chromium()
     if exe is None:
         pytest.skip("no Chromium here (Debian: apt-get install chromium; or set AUTORIG_CHROMIUM)")
     b = _Browser(exe)
     try:
-        b.call("Page.navigate", url=server.url)
-        b.wait_for("window.autorigViewer && (window.autorigViewer.ready || window.autorigViewer.error)")
         yield b
     finally:
         b.close()
+
+
+def _open(b: _Browser, url: str) -> _Browser:
+    b.console.clear()
+    b.call("Page.navigate", url=url)
+    b.wait_for("window.autorigViewer && (window.autorigViewer.ready || window.autorigViewer.error)")
+    return b
+
+
+@pytest.fixture(scope="module")
+def page(browser, server):
+    return _open(browser, server.url)
 
 
 def _save(img: np.ndarray, name: str) -> Path:
@@ -452,3 +462,33 @@ def test_tpose_and_weight_views(page):
     assert red > 200, red
     page.js("window.autorigViewer.setWeightJoint('')")
     assert page.console == []
+
+
+def test_textures_of_the_rig_are_shown(browser, tmp_path):
+    """A textured, three-material input: rigged.glb keeps its look and the page draws it.
+
+    (Runs last: it moves the shared browser to another folder.)"""
+    from _look_fixtures import textured_parts, write_textured_gltf
+
+    parts, mats, images, _ = textured_parts(2000)
+    src = write_textured_gltf(tmp_path / "textured.glb", parts, mats, images)
+    out = tmp_path / "out"
+    p = _cli("rig", src, "-o", out, "--no-preview")
+    assert p.returncode == 0, p.stderr
+    v = _ViewProcess(out)
+    try:
+        _open(browser, v.url)
+        assert browser.js("window.autorigViewer.error") is None
+        assert browser.js("window.autorigViewer.textured") >= 1
+        browser.js("window.autorigViewer.setMode('input')")
+        img = browser.screenshot()
+        _save(img, "viewer-textured.png")
+        c = _canvas_rows(img).astype(int)
+        # The fixture's textures are colour noise: saturated pixels the grey default material never gives.
+        saturated = ((c.max(-1) - c.min(-1)) > 60).mean()
+        assert saturated > 0.005, saturated
+        browser.js("window.autorigViewer.setWeightJoint('Head')")
+        browser.js("window.autorigViewer.setWeightJoint('')")
+        assert browser.console == []
+    finally:
+        v.stop()

@@ -256,7 +256,7 @@ async function main() {
   const verts = skinned.reduce((s, m) => s + m.geometry.attributes.position.count, 0);
   const facts = man.report && man.report.warnings ? ` · ${man.report.warnings} warning${man.report.warnings === 1 ? "" : "s"} in report.json` : '';
   $('info').textContent = `${man.title}/${man.main} · ${verts} vertices · ${bones.length} joints · ` +
-    `${clips.length} clips${facts} · drag to orbit, wheel to zoom`;
+    `${clips.length} clip${clips.length === 1 ? "" : "s"}${facts} · drag to orbit, wheel to zoom`;
 
   // An added clip is the more interesting first view; input_pose otherwise.
   const first = clips.find((c) => c !== inputPose) || inputPose;
@@ -273,8 +273,9 @@ async function main() {
     renderNow();
   });
 
+  const textured = skinned.filter((m) => [].concat(m.material).some((x) => x && x.map)).length;
   Object.assign(api, { selectClip, setTime, setMode, setPlaying, setWeightJoint, showSkeleton, renderNow,
-                       duration, vertices: verts, main: man.main });
+                       duration, vertices: verts, main: man.main, meshes: skinned.length, textured });
   api.ready = true;
 }
 
