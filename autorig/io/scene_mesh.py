@@ -186,7 +186,15 @@ def read_gltf_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, Look]:
             else:
                 ibm = np.tile(np.eye(4), (J, 1, 1))
             jw = np.stack([world.get(int(n), np.eye(4)) for n in sk["joints"]])
-            ibm_cache[s] = jw @ ibm
+            M = jw @ ibm
+            # A skin resting in its bind pose moves every vertex by one matrix (often the
+            # identity): apply exactly that, so coincident vertices with different
+            # weights stay coincident instead of drifting apart by round-off.
+            tol = 1e-6 * (1.0 + np.abs(M[:, :3, 3]).max())
+            if len(M) and np.abs(M - M[0]).max() <= tol:
+                M0 = np.eye(4) if np.abs(M[0] - np.eye(4)).max() <= tol else M[0]
+                M = np.broadcast_to(M0, M.shape)
+            ibm_cache[s] = M
         return ibm_cache[s]
 
     verts, faces, prims = [], [], []
@@ -216,8 +224,12 @@ def read_gltf_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, Look]:
                         v = v + float(w) * acc(t["POSITION"])
                     if w and nrm is not None and "NORMAL" in t:
                         nrm = nrm + float(w) * acc(t["NORMAL"])
-            if "skin" in node and "JOINTS_0" in attr and "WEIGHTS_0" in attr and 0 <= int(node["skin"]) < len(skins):
-                M = skin_mats(int(node["skin"]))
+            skinned = "skin" in node and "JOINTS_0" in attr and "WEIGHTS_0" in attr and \
+                0 <= int(node["skin"]) < len(skins)
+            M = skin_mats(int(node["skin"])) if skinned else None
+            if skinned and len(M) and _all_same(M):
+                A = np.broadcast_to(M[0], (n, 4, 4))
+            elif skinned:
                 A = np.zeros((n, 4, 4))
                 total = np.zeros(n)
                 k = 0
