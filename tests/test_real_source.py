@@ -531,3 +531,29 @@ def test_metric_logger_extends_an_older_header_on_resume(tmp_path):
     rows = list(csv.DictReader(open(tmp_path / "metrics.csv", newline="")))
     assert [r["val_mpjpe"] for r in rows] == ["0.5", "0.4"]
     assert [r["val/real/mpjpe"] for r in rows] == ["", "0.7"] and float(rows[0]["epoch"]) == 0
+
+
+@pytest.mark.parametrize("net,extra,metric", [
+    ("jointnet", ["model.resolution=16", "model.channels=4", "model.depth=1", "model.sigma=2.0",
+                  "train.val_max_batches=1"], "mpjpe"),
+    ("rotnet", ["model.hidden=32", "model.layers=2"], "angle_deg"),
+    ("skinnet", ["model.channels=8", "model.layers=1", "model.global_channels=8", "model.head=[16]"], "l1"),
+])
+def test_trainers_log_anny_and_real_rows(net, extra, metric, tmp_path):
+    """One step of each trainer on anny + real shards (toes placed): both kinds' rows are finite,
+    also when JointNet validates on a limited number of batches (val shards sort anny first)."""
+    import csv
+    import os
+    import subprocess
+
+    root = _kind_dataset(tmp_path / "ds")
+    out = tmp_path / "run"
+    cmd = [sys.executable, str(REPO / "scripts" / f"train_{net}.py"), "--config", str(REPO / "configs" / f"{net}.yaml"),
+           f"data.root={root}", f"out_dir={out}", "threads=1", "seed=1", "train.tensorboard=false",
+           "train.batch_size=2", "train.epochs=1", "train.max_steps=1"] + extra
+    r = subprocess.run(cmd, cwd=REPO, env=dict(os.environ, OMP_NUM_THREADS="1"), capture_output=True, text=True,
+                       timeout=240)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    row = list(csv.DictReader(open(out / "metrics.csv", newline="")))[-1]
+    for kind in ("anny", "real", "kind_mean"):
+        assert np.isfinite(float(row[f"val/{kind}/{metric}"])), (kind, row)
