@@ -112,7 +112,7 @@ _PART_SYNONYMS: list[tuple[str, tuple[str, ...]]] = [
     ("Shoulder", ("shoulder", "collar", "clavicle", "collarbone", "shldr_clav")),
     ("ForeArm", ("forearm", "lowerarm", "lowarm", "elbow", "loarm")),
     ("Arm", ("upperarm", "uparm", "arm", "shldr")),
-    ("Hand", ("hand", "palm", "wrist")),
+    ("Hand", ("hand", "palm", "wrist", "fist")),
     ("UpLeg", ("upleg", "upperleg", "thigh", "hip", "uprleg")),
     ("Leg", ("leg", "shin", "calf", "lowerleg", "lowleg", "knee", "loleg")),
     ("Foot", ("foot", "ankle")),

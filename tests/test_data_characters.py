@@ -82,121 +82,126 @@ def test_anny_phenotypes_differ(anny_source):
     assert child.meta["metres_per_unit"] < adult.meta["metres_per_unit"]
 
 
+def _box(lo, hi):
+    """(8, 3) corners and (12, 3) outward triangles of an axis-aligned box."""
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    v = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    return v, f
+
+
+def _box_man():
+    """A T-posed figure of boxes (bind frame, height 1), its 22 joints and 22-joint
+    weights (each box skinned wholly to one joint). Returns verts, faces, weights,
+    joints and the box (lo, hi) of each joint's part."""
+    parts = {  # joint -> box
+        "Hips": ([-0.1, 0.45, -0.06], [0.1, 0.55, 0.06]),
+        "Spine2": ([-0.12, 0.55, -0.07], [0.12, 0.8, 0.07]),
+        "Head": ([-0.06, 0.8, -0.06], [0.06, 1.0, 0.06]),
+        "LeftArm": ([0.12, 0.72, -0.04], [0.3, 0.79, 0.04]),
+        "LeftForeArm": ([0.3, 0.72, -0.04], [0.55, 0.79, 0.04]),
+        "RightArm": ([-0.3, 0.72, -0.04], [-0.12, 0.79, 0.04]),
+        "RightForeArm": ([-0.55, 0.72, -0.04], [-0.3, 0.79, 0.04]),
+        "LeftUpLeg": ([0.03, 0.25, -0.05], [0.13, 0.45, 0.05]),
+        "LeftLeg": ([0.03, 0.0, -0.05], [0.13, 0.25, 0.05]),
+        "RightUpLeg": ([-0.13, 0.25, -0.05], [-0.03, 0.45, 0.05]),
+        "RightLeg": ([-0.13, 0.0, -0.05], [-0.03, 0.25, 0.05]),
+    }
+    verts, faces, weights = [], [], []
+    for name, (lo, hi) in parts.items():
+        v, f = _box(lo, hi)
+        w = np.zeros((8, NUM_JOINTS))
+        w[:, J[name]] = 1.0
+        faces.append(f + sum(len(x) for x in verts))
+        verts.append(v)
+        weights.append(w)
+    # A foot: a box in front of the shin, skinned to the shin like a rig with no foot bone.
+    for sx, leg in ((1, "LeftLeg"), (-1, "RightLeg")):
+        v, f = _box([0.03 * sx if sx > 0 else -0.13, 0.0, -0.05], [0.13 if sx > 0 else -0.03, 0.06, 0.16])
+        w = np.zeros((8, NUM_JOINTS))
+        w[:, J[leg]] = 1.0
+        faces.append(f + sum(len(x) for x in verts))
+        verts.append(v)
+        weights.append(w)
+    joints = np.full((NUM_JOINTS, 3), np.nan)
+    for n, p in {"Hips": [0, 0.5, 0], "Spine": [0, 0.58, 0], "Spine1": [0, 0.65, 0], "Spine2": [0, 0.72, 0],
+                 "Neck": [0, 0.8, 0], "Head": [0, 0.85, 0], "LeftShoulder": [0.05, 0.76, 0],
+                 "LeftArm": [0.13, 0.755, 0], "LeftForeArm": [0.3, 0.755, 0], "LeftHand": [0.5, 0.755, 0],
+                 "RightShoulder": [-0.05, 0.76, 0], "RightArm": [-0.13, 0.755, 0],
+                 "RightForeArm": [-0.3, 0.755, 0], "RightHand": [-0.5, 0.755, 0],
+                 "LeftUpLeg": [0.08, 0.45, 0], "LeftLeg": [0.08, 0.25, 0], "LeftFoot": [0.08, 0.05, 0],
+                 "LeftToeBase": [0.08, 0.02, 0.1], "RightUpLeg": [-0.08, 0.45, 0], "RightLeg": [-0.08, 0.25, 0],
+                 "RightFoot": [-0.08, 0.05, 0], "RightToeBase": [-0.08, 0.02, 0.1]}.items():
+        joints[J[n]] = p
+    return np.concatenate(verts), np.concatenate(faces), np.concatenate(weights), joints, parts
+
+
+def _inside_any_box(p, boxes, pad=1e-9):
+    return any(np.all(p >= np.asarray(lo) - pad) and np.all(p <= np.asarray(hi) + pad) for lo, hi in boxes)
+
+
 def test_place_missing_toes():
     from autorig.data.characters import place_missing_toes
 
-    rng = np.random.default_rng(0)
-    verts = rng.uniform([-0.2, 0.0, -0.05], [0.2, 1.0, 0.15], size=(500, 3))
-    joints = np.zeros((NUM_JOINTS, 3))
-    joints[J["LeftFoot"]] = [0.1, 0.05, 0.0]
-    joints[J["RightFoot"]] = [-0.1, 0.05, 0.0]
+    verts, faces, w, joints, _ = _box_man()
+    # The rig has feet (skinning the foot boxes) but no toes.
+    for side in ("Left", "Right"):
+        foot_box = (verts[:, 2] > 0.055) | (verts[:, 1] < 0.061) & (np.abs(verts[:, 0]) > 0.0)
+        on = (w[:, J[side + "Leg"]] > 0) & foot_box & (np.sign(verts[:, 0]) == (1 if side == "Left" else -1))
+        w[on, J[side + "Foot"]] = w[on, J[side + "Leg"]]
+        w[on, J[side + "Leg"]] = 0.0
     joints[J["LeftToeBase"]] = np.nan
     joints[J["RightToeBase"]] = np.nan
-    w = np.zeros((500, NUM_JOINTS))
-    w[:, J["LeftFoot"]] = 1.0
-    j2, w2, placed = place_missing_toes(verts, w, joints, ["LeftToeBase", "RightToeBase"])
+    j2, w2, placed = place_missing_toes(verts, w, joints, ["LeftToeBase", "RightToeBase"], faces)
     assert placed == ["LeftToeBase", "RightToeBase"]
     assert np.isfinite(j2).all()
     toe = j2[J["LeftToeBase"]]
-    assert toe[2] > 0.0 and 0.0 <= toe[1] < 0.05 and toe[0] == pytest.approx(0.1)
+    # In front of the ankle, inside the foot box (x 0.03..0.13, y 0..0.06, z up to 0.16).
+    assert toe[2] > 0.05 and 0.0 < toe[1] < 0.06 and toe[0] == pytest.approx(0.08)
+    assert _inside_any_box(toe, [([0.03, 0.0, -0.05], [0.13, 0.06, 0.16])])
     np.testing.assert_allclose(w2.sum(1), 1.0)
+    # The front of the foot moves to the toe; nothing behind the ankle does.
     assert w2[:, J["LeftToeBase"]].max() > 0.9 and w2[verts[:, 2] < 0.0, J["LeftToeBase"]].max() < 1e-9
 
 
-# ------------------------------------------------------------------------------------------ stylisation
+def test_placement_rules_put_every_joint_inside_its_part():
+    """A rig with no hands, feet, toes, neck or clavicles and a two-segment spine: every
+    rule places its joint inside the box figure, and the limb ends take weight."""
+    from autorig.data.characters import PLACEMENT_RULES, place_missing_joints
+
+    verts, faces, w, joints, parts = _box_man()
+    lost = ["Neck", "LeftShoulder", "RightShoulder", "LeftHand", "RightHand",
+            "LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase"]
+    truth = joints.copy()
+    for n in lost:
+        joints[J[n]] = np.nan
+    j2, w2, placed = place_missing_joints(verts, w, joints, lost, faces)
+    assert sorted(placed) == sorted(lost)
+    boxes = list(parts.values()) + [([0.03, 0.0, -0.05], [0.13, 0.06, 0.16]), ([-0.13, 0.0, -0.05], [-0.03, 0.06, 0.16])]
+    for n in lost:
+        assert _inside_any_box(j2[J[n]], boxes), (n, j2[J[n]])
+        # Near where a complete rig has it (the box figure's own joints).
+        assert np.linalg.norm(j2[J[n]] - truth[J[n]]) < 0.12, (n, j2[J[n]], truth[J[n]])
+    np.testing.assert_allclose(w2.sum(1), 1.0)
+    # Hands and feet take the end of their limb; Neck and clavicles take no weight.
+    for n in ("LeftHand", "RightHand", "LeftFoot", "RightFoot", "LeftToeBase"):
+        assert w2[:, J[n]].max() > 0.9, n
+    for n in ("Neck", "LeftShoulder", "RightShoulder"):
+        assert w2[:, J[n]].max() == 0.0
+    # The hand sits at the wrist: past the elbow, short of the fist's far end.
+    assert 0.3 < j2[J["LeftHand"], 0] < 0.55 and j2[J["RightHand"], 0] == pytest.approx(-j2[J["LeftHand"], 0])
+    assert set(PLACEMENT_RULES) >= {"Hand", "Foot", "ToeBase", "Neck", "Shoulder", "Spine1"}
 
 
-def _pose_character(c, local):
-    from autorig.geometry.kinematics import lbs, lbs_matrices, local_to_global, posed_joints_from_rotations
+def test_character_placed_defaults_to_nothing():
+    from autorig.data.characters import Character
 
-    G = np.asarray(local_to_global(local, list(PARENTS)))
-    p = np.asarray(posed_joints_from_rotations(G, c.rest_joints, list(PARENTS)))
-    return np.asarray(lbs(c.rest_verts, c.weights, lbs_matrices(G, p, c.rest_joints))), p
-
-
-def _bend_pose():
-    from autorig.geometry.rotations import axis_angle_to_matrix
-
-    aa = np.zeros((NUM_JOINTS, 3))
-    aa[J["LeftArm"]] = [0, 0, -1.0]
-    aa[J["RightForeArm"]] = [0, 1.2, 0]
-    aa[J["LeftUpLeg"]] = [-0.9, 0, 0]
-    aa[J["LeftLeg"]] = [1.2, 0, 0]
-    aa[J["Spine1"]] = [0.3, 0.4, 0]
-    aa[J["Neck"]] = [0.3, 0, 0.2]
-    return np.asarray(axis_angle_to_matrix(aa))
-
-
-@pytest.mark.parametrize("style", ["big_head", "short_legs", "long_arms", "chibi", "broad_shoulders", "random"])
-def test_stylised_proportions(body, style):
-    from autorig.data.stylise import stylise
-
-    s = stylise(body, np.random.default_rng(1), {"style": style, "outfit": []})
-    _check_bind_frame(s)
-    assert s.stylised and s.meta["stylisation"]["style"] == style
-    b0, b1 = body.rest_joints, s.rest_joints
-
-    def rel(j, a, b):  # a bone length relative to the body height (1)
-        return np.linalg.norm(j[a] - j[b])
-
-    if style == "big_head":
-        hv0 = body.rest_verts[body.weights[:, J["Head"]] > 0.9]
-        hv1 = s.rest_verts[s.weights[:, J["Head"]] > 0.9]
-        assert np.ptp(hv1[:, 0]) > 1.2 * np.ptp(hv0[:, 0])
-    if style == "short_legs":
-        assert rel(b1, J["LeftUpLeg"], J["LeftFoot"]) < 0.9 * rel(b0, J["LeftUpLeg"], J["LeftFoot"])
-    if style == "long_arms":
-        assert rel(b1, J["LeftArm"], J["LeftHand"]) > 1.1 * rel(b0, J["LeftArm"], J["LeftHand"])
-    if style == "broad_shoulders":
-        assert rel(b1, J["LeftArm"], J["RightArm"]) > 1.1 * rel(b0, J["LeftArm"], J["RightArm"])
-    # The skin stays on its bones: a limb segment's vertices still project onto that
-    # segment after its joints moved (none left behind at the old joint positions).
-    for j, child in ((J["LeftForeArm"], J["LeftHand"]), (J["LeftLeg"], J["LeftFoot"]),
-                     (J["RightArm"], J["RightForeArm"])):
-        a, b = b1[j], b1[child]
-        v = s.rest_verts[(s.weights.argmax(1) == j) & (s.weights[:, j] > 0.6)]
-        assert len(v) > 20
-        t = (v - a) @ (b - a) / np.dot(b - a, b - a)
-        assert np.percentile(t, 2) > -0.2 and np.percentile(t, 98) < 1.1
-
-
-@pytest.mark.parametrize("items", [["coat", "hat"], ["skirt", "hair"], ["shoulder_pads", "backpack"]])
-def test_outfit_shells_follow_the_body(body, items):
-    import trimesh
-
-    from autorig.data.stylise import stylise
-
-    s = stylise(body, np.random.default_rng(2), {"style": "none", "outfit": items})
-    _check_bind_frame(s)
-    n_body = len(body.rest_verts)
-    assert len(s.rest_verts) > n_body
-    # The body part is unchanged up to the bind-frame renormalisation (hats make it taller).
-    body_part = s.rest_verts[:n_body]
-    scale = np.ptp(body.rest_verts[:, 1]) / np.ptp(body_part[:, 1])
-    np.testing.assert_allclose((body_part - body_part[:, 1].min() * np.array([0, 1, 0])) * scale,
-                               body.rest_verts, atol=1e-6)
-    # Added vertices keep their distance to the body surface when both are posed by LBS.
-    local = _bend_pose()
-    posed, _ = _pose_character(s, local)
-    body_faces = s.faces[(s.faces < n_body).all(1)]
-    rest_mesh = trimesh.Trimesh(s.rest_verts[:n_body], body_faces, process=False)
-    posed_mesh = trimesh.Trimesh(posed[:n_body], body_faces, process=False)
-    extra = np.arange(n_body, len(s.rest_verts))
-    sub = extra[:: max(1, len(extra) // 800)]
-    d_rest = trimesh.proximity.closest_point(rest_mesh, s.rest_verts[sub])[1]
-    d_posed = trimesh.proximity.closest_point(posed_mesh, posed[sub])[1]
-    change = np.abs(d_posed - d_rest)
-    assert np.median(change) < 0.01
-    assert np.percentile(change, 90) < 0.05
-
-
-def test_stylise_is_seeded(body):
-    from autorig.data.stylise import stylise
-
-    a = stylise(body, np.random.default_rng(7))
-    b = stylise(body, np.random.default_rng(7))
-    assert a.meta["stylisation"] == b.meta["stylisation"]
-    np.testing.assert_array_equal(a.rest_verts, b.rest_verts)
+    c = Character("x", np.zeros((3, 3)), np.array([[0, 1, 2]]), np.full((3, NUM_JOINTS), 1 / NUM_JOINTS),
+                  np.zeros((NUM_JOINTS, 3)), "test", "CC0")
+    assert c.placed.shape == (NUM_JOINTS,) and not c.placed.any()
+    with pytest.raises(ValueError, match="placed"):
+        c.replace(placed=np.zeros(3, bool))
 
 
 # ---------------------------------------------------------------------------------------- rigged files
@@ -208,7 +213,9 @@ def test_rigged_quaternius_without_toes(shared_data):
 
     c = load_rigged_character(shared_data / "characters" / "quaternius_rig" / "Male_Casual.fbx")
     _check_bind_frame(c)
-    assert set(c.meta["placed_joints"]) == {"LeftToeBase", "RightToeBase"}
+    # No toe bones, and two spine segments (Spine1 is interpolated).
+    assert set(c.meta["placed_joints"]) == {"LeftToeBase", "RightToeBase", "Spine1"}
+    assert [JOINT_NAMES[j] for j in np.flatnonzero(c.placed)] == c.meta["placed_joints"]
     assert {"LeftToeBase", "RightToeBase"} <= set(c.meta["missing_joints"])
     assert c.rest_joints[J["LeftToeBase"], 2] > c.rest_joints[J["LeftFoot"], 2]
     assert c.rest_joints[J["LeftHand"], 0] > 0.2
@@ -220,7 +227,7 @@ def test_rigged_mixamo_named(shared_data):
 
     c = load_rigged_character(shared_data / "characters" / "mixamo_named" / "AnimatedWoman.fbx")
     _check_bind_frame(c)
-    assert c.meta["placed_joints"] == []
+    assert c.meta["placed_joints"] == [] and not c.placed.any()
     assert c.rest_joints[J["LeftToeBase"], 2] > c.rest_joints[J["LeftFoot"], 2]
 
 

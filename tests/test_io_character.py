@@ -16,9 +16,18 @@ from autorig.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _characters(shared_data):
+#: The first 17 FBX characters (Mixamo-named and the Quaternius rig).
+_FIRST = ("mixamo_named", "quaternius_rig")
+
+
+def _characters(shared_data, first_only: bool = False):
     files = sorted((shared_data / "characters").glob("*/*.fbx"))
-    assert len(files) == 17
+    if first_only:
+        files = [f for f in files if f.parent.name in _FIRST]
+        assert len(files) == 17
+    else:
+        # 17 from before, plus the Quaternius knight and the five fruit characters.
+        assert len(files) == 23
     return files
 
 
@@ -43,7 +52,8 @@ def test_reskinning_reproduces_ufbx_posed_mesh(shared_data):
 def test_rigid_decomposition_matches_where_bones_do_not_scale(shared_data):
     """T(p) R T(-b) from the per-joint rotations reproduces the exact skinning maps
     for every clip that does not scale bones."""
-    for f in _characters(shared_data)[:5] + _characters(shared_data)[6:8]:
+    first = _characters(shared_data, first_only=True)
+    for f in first[:5] + first[6:8]:
         ch = load_rigged(f)
         for ci, c in enumerate(ch.clips[:3]):
             if c.rigidity > 1e-3:

@@ -118,6 +118,7 @@ def describe(path: str | Path, user_map: dict | None = None) -> dict:
             "max_influences": int((rig.weights > 0).sum(axis=1).max()),
             "unweighted_vertices": rig.unweighted,
             "dropped_meshes": rig.dropped_meshes,
+            "rigid_meshes": rig.rigid_meshes,
             "bind_height": rig.height(),
             **_mapping(rig.joint_names, rig.parents, jmap),
             "clips": [{"name": c.name, "frames": c.num_frames, "fps": c.fps,
@@ -173,8 +174,11 @@ def print_report(info: dict, w=None) -> None:
           f"up to {rig['max_influences']} influences per vertex, bind height {rig['bind_height']:.4g}", file=w)
     if rig["unweighted_vertices"]:
         print(f"  {rig['unweighted_vertices']} vertices had no weight (bound to their mesh's joint)", file=w)
+    if rig.get("rigid_meshes"):
+        print(f"  unskinned meshes kept rigid on their body joint: {', '.join(rig['rigid_meshes'])}", file=w)
     if rig["dropped_meshes"]:
-        print(f"  meshes left out (no skin, no joint parent): {', '.join(rig['dropped_meshes'])}", file=w)
+        print(f"  unskinned meshes left out (on a prop socket or no joint): {', '.join(rig['dropped_meshes'])}",
+              file=w)
     _print_mapping(rig, w)
     print(f"clips: {len(rig['clips'])}", file=w)
     for c in rig["clips"]:

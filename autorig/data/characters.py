@@ -45,6 +45,9 @@ class Character:
         licence: licence of the underlying asset.
         stylised: whether :mod:`autorig.data.stylise` changed it.
         meta: JSON-serialisable provenance (phenotype, stylisation recipe, placed joints).
+        placed: (22,) bool, True for joints the source did not have and a rule placed
+            (:data:`PLACEMENT_RULES`); losses and metrics leave those out. All False for
+            sources that define every joint (anny, complete rigs).
     """
 
     id: str
@@ -56,6 +59,7 @@ class Character:
     licence: str
     stylised: bool = False
     meta: dict[str, Any] = field(default_factory=dict)
+    placed: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS, dtype=bool))
 
     def __post_init__(self):
         self.rest_verts = np.asarray(self.rest_verts, dtype=np.float64)
@@ -67,6 +71,9 @@ class Character:
             raise ValueError(f"{self.id}: verts {self.rest_verts.shape} / weights {self.weights.shape} mismatch")
         if self.rest_joints.shape != (NUM_JOINTS, 3):
             raise ValueError(f"{self.id}: rest_joints must be (22, 3), got {self.rest_joints.shape}")
+        self.placed = np.asarray(self.placed, dtype=bool).reshape(-1)
+        if self.placed.shape != (NUM_JOINTS,):
+            raise ValueError(f"{self.id}: placed must be (22,), got {self.placed.shape}")
 
     def replace(self, **kw) -> "Character":
         return dataclasses.replace(self, **kw)
@@ -384,19 +391,103 @@ class AnnySource:
 RIGGED_EXTENSIONS = (".fbx", ".glb", ".gltf")
 
 
+#: Joint placement rules for joints a rig lacks, by name; recorded in
+#: ``meta["placement_rules"]`` for every joint they place. Positions are in the bind
+#: frame (Y up, facing +Z, ground at y = 0, height 1). ``weights`` says whether the
+#: rule gives the placed joint an influence: toes and hands take over the end of the
+#: limb the rig skinned to the parent, so the ground truth has the influence a rig with
+#: that joint would have; for the neck, clavicles and Spine1 the rig gives no
+#: information on how skin would split, so weights stay as the rig has them.
+PLACEMENT_RULES: dict[str, str] = {
+    "Spine1": "halfway between Spine and Spine2 (the rig has two spine segments); weights unchanged",
+    "ToeBase": "ball of the foot: x of the foot, 55% from the ankle to the front of the foot's vertices, a "
+               "quarter of the ankle height above the ground, then centred in the cross-section of the foot's "
+               "vertices there; the foot's weight ahead of it ramps to the toe",
+    "Hand": "wrist: from the forearm joint along the upper arm -> forearm direction, one upper-arm length or "
+            "60% of the way to the far end of the forearm's vertices if shorter, centred in the arm's cross-section; "
+            "the forearm's weight beyond it ramps to the hand",
+    "Foot": "ankle: on the thigh -> shin line extended below the knee, a fifth of the knee height above the "
+            "ground, centred in the horizontal cross-section of the shin's vertices; the shin's weight below "
+            "it ramps to the foot",
+    "Neck": "70% of the way from Spine2 to Head, centred in the mesh cross-section there; weights unchanged",
+    "Shoulder": "clavicle head: 40% of the way from Spine2 to the upper arm sideways, 75% of the way up from "
+                "Spine2 to the upper arm, centred front-to-back in the torso cross-section; weights unchanged",
+}
+
+
+def _rule_key(name: str) -> str:
+    for key in ("ToeBase", "Foot", "Hand", "Shoulder"):
+        if name.endswith(key):
+            return key
+    return name
+
+
+def section_centre(verts: np.ndarray, point: np.ndarray, normal: np.ndarray, radius: float,
+                   thickness: float, faces: np.ndarray | None = None, mask: np.ndarray | None = None) -> np.ndarray:
+    """Centre of the mesh's cross-section around ``point``.
+
+    The section is cut by the plane through ``point`` with unit ``normal``: with
+    ``faces``, the points where triangle edges cross the plane (exact even on coarse,
+    low-poly meshes), else the vertices within ``thickness`` of the plane; either way
+    only those within ``radius`` of ``point``. The result is the middle of their
+    bounding box in the plane, so ``point`` moves only in the plane; it is returned
+    unchanged when fewer than 3 section points are found.
+
+    Args:
+        verts: (V, 3); point: (3,); normal: (3,); faces: (F, 3) or None.
+        mask: (V,) bool or None: only triangles with at least two vertices in it (or
+            only those vertices) count, e.g. the vertices one joint skins.
+    Returns:
+        (3,) the centred point.
+    """
+    verts = np.asarray(verts, dtype=np.float64)
+    point = np.asarray(point, dtype=np.float64)
+    n = np.asarray(normal, dtype=np.float64)
+    n = n / np.linalg.norm(n)
+    sd = (verts - point) @ n
+    pts = []
+    vsel = np.abs(sd) < thickness
+    if mask is not None:
+        vsel &= mask
+    pts.append(verts[vsel])
+    if faces is not None and len(faces):
+        f = np.asarray(faces, dtype=np.int64)
+        if mask is not None:
+            f = f[mask[f].sum(1) >= 2]
+        e = f[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        sa, sb = sd[e[:, 0]], sd[e[:, 1]]
+        cross = sa * sb < 0
+        t = sa[cross] / (sa[cross] - sb[cross])
+        va, vb = verts[e[cross, 0]], verts[e[cross, 1]]
+        pts.append(va + t[:, None] * (vb - va))
+    q = np.concatenate(pts) - point
+    q = q - (q @ n)[:, None] * n
+    q = q[np.linalg.norm(q, axis=1) < radius]
+    if len(q) < 3:
+        return point.copy()
+    # Bounding-box middle in a basis of the plane (the axes closest to the world's).
+    e1 = np.cross(n, [0.0, 1.0, 0.0]) if abs(n[1]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    c1, c2 = q @ e1, q @ e2
+    return point + 0.5 * (c1.min() + c1.max()) * e1 + 0.5 * (c2.min() + c2.max()) * e2
+
+
 def place_missing_toes(
-    verts: np.ndarray, weights: np.ndarray, joints: np.ndarray, missing: list[str]
+    verts: np.ndarray, weights: np.ndarray, joints: np.ndarray, missing: list[str], faces: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """Place absent toe joints (bind frame: Y up, facing +Z, ground at y = 0).
 
     A toe goes in front of its foot at the ball: x of the foot, 55% of the way from the
     ankle to the front of the foot's vertices, a quarter of the ankle height above the
-    ground. The foot's weight on vertices in front of it moves smoothly to the toe,
+    ground, then centred (sideways and vertically) in the cross-section of the vertices
+    the foot skins, so it lies inside boots and plated feet. The foot's weight on vertices in front of it moves smoothly to the toe,
     so the ground truth has a toe influence like a rig with toes.
 
     Args:
         verts: (V, 3); weights: (V, 22); joints: (22, 3) with NaN rows for missing.
         missing: names of the missing joints.
+        faces: (F, 3) triangles, for exact cross-sections (see :func:`section_centre`).
     Returns:
         (joints, weights, placed names).
     """
@@ -416,6 +507,11 @@ def place_missing_toes(
         on_foot = weights[:, f] > 0.3
         front = verts[on_foot, 2].max() if on_foot.any() else foot[2] + 0.08 * height
         toe = np.array([foot[0], ground + 0.25 * (foot[1] - ground), foot[2] + 0.55 * (front - foot[2])])
+        if on_foot.any():
+            # Into the middle of the foot's own cross-section there (boots, plated feet).
+            # Only the foot's own triangles count, so the radius can be generous.
+            toe = section_centre(verts, toe, [0.0, 0.0, 1.0], radius=0.15 * height,
+                                 thickness=0.01 * height, faces=faces, mask=on_foot)
         joints[t] = toe
         ramp = np.clip((verts[:, 2] - toe[2]) / (0.03 * height) + 0.5, 0.0, 1.0)
         moved = weights[:, f] * ramp
@@ -425,18 +521,166 @@ def place_missing_toes(
     return joints, weights, placed
 
 
+def place_missing_feet(
+    verts: np.ndarray, weights: np.ndarray, joints: np.ndarray, missing: list[str], faces: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Place absent ankles (:data:`PLACEMENT_RULES` ``"Foot"``): rigs whose only foot
+    bone is an IK handle skin the whole foot to the shin.
+
+    Args / Returns: as :func:`place_missing_toes`.
+    """
+    joints = np.array(joints, dtype=np.float64)
+    weights = np.array(weights, dtype=np.float64)
+    placed = []
+    height = verts[:, 1].max() - verts[:, 1].min()
+    ground = verts[:, 1].min()
+    for side in ("Left", "Right"):
+        name = side + "Foot"
+        if name not in missing:
+            continue
+        u, k, f = JOINT_INDEX[side + "UpLeg"], JOINT_INDEX[side + "Leg"], JOINT_INDEX[name]
+        if not (np.isfinite(joints[u]).all() and np.isfinite(joints[k]).all()):
+            continue
+        d = joints[k] - joints[u]
+        d = d / (np.linalg.norm(d) or 1.0)
+        target_y = ground + 0.2 * (joints[k, 1] - ground)
+        # A shin that does not point down (a kneeling rest pose) drops straight down.
+        step = (joints[k, 1] - target_y) / -d[1] if d[1] < -0.3 else None
+        guess = joints[k] + step * d if step is not None else np.array([joints[k, 0], target_y, joints[k, 2]])
+        shin = weights[:, k] > 0.3
+        if shin.any():
+            # Only the shin's own triangles count (a blade shin may sweep far back).
+            guess = section_centre(verts, guess, [0.0, 1.0, 0.0], radius=0.15 * height,
+                                   thickness=0.01 * height, faces=faces, mask=shin)
+        joints[f] = guess
+        ramp = np.clip((guess[1] - verts[:, 1]) / (0.03 * height) + 0.5, 0.0, 1.0)
+        moved = weights[:, k] * ramp
+        weights[:, k] -= moved
+        weights[:, f] += moved
+        placed.append(name)
+    return joints, weights, placed
+
+
+def place_missing_hands(
+    verts: np.ndarray, weights: np.ndarray, joints: np.ndarray, missing: list[str], faces: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Place absent hand joints at the wrist (:data:`PLACEMENT_RULES` ``"Hand"``).
+
+    A rig without a hand bone skins the whole fist to the forearm. The wrist lies
+    along the arm, one upper-arm length past the elbow (forearm and upper arm are about
+    as long), but never beyond 60% of the way to the far end of the forearm's vertices;
+    it is then centred in the arm's cross-section. The forearm's weight on vertices
+    past the wrist ramps to the hand.
+
+    Args / Returns: as :func:`place_missing_toes`.
+    """
+    joints = np.array(joints, dtype=np.float64)
+    weights = np.array(weights, dtype=np.float64)
+    placed = []
+    height = verts[:, 1].max() - verts[:, 1].min()
+    for side in ("Left", "Right"):
+        name = side + "Hand"
+        if name not in missing:
+            continue
+        a, f, h = JOINT_INDEX[side + "Arm"], JOINT_INDEX[side + "ForeArm"], JOINT_INDEX[name]
+        if not (np.isfinite(joints[a]).all() and np.isfinite(joints[f]).all()):
+            continue
+        axis = joints[f] - joints[a]
+        upper = float(np.linalg.norm(axis))
+        if upper <= 0:
+            continue
+        axis = axis / upper
+        on_fore = weights[:, f] > 0.3
+        reach = float(((verts[on_fore] - joints[f]) @ axis).max()) if on_fore.any() else upper
+        dist = min(upper, 0.6 * reach) if reach > 0 else upper
+        guess = joints[f] + dist * axis
+        joints[h] = section_centre(verts, guess, axis, radius=0.5 * upper, thickness=0.01 * height, faces=faces)
+        s = (verts - joints[h]) @ axis
+        ramp = np.clip(s / (0.03 * height) + 0.5, 0.0, 1.0)
+        moved = weights[:, f] * ramp
+        weights[:, f] -= moved
+        weights[:, h] += moved
+        placed.append(name)
+    return joints, weights, placed
+
+
+def place_missing_neck(verts: np.ndarray, joints: np.ndarray, missing: list[str],
+                       faces: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
+    """Place an absent Neck (:data:`PLACEMENT_RULES` ``"Neck"``); weights are not touched.
+
+    Returns:
+        (joints, placed names).
+    """
+    joints = np.array(joints, dtype=np.float64)
+    s2, hd, nk = JOINT_INDEX["Spine2"], JOINT_INDEX["Head"], JOINT_INDEX["Neck"]
+    if "Neck" not in missing or not (np.isfinite(joints[s2]).all() and np.isfinite(joints[hd]).all()):
+        return joints, []
+    height = verts[:, 1].max() - verts[:, 1].min()
+    guess = joints[s2] + 0.7 * (joints[hd] - joints[s2])
+    span = float(np.linalg.norm(joints[hd] - joints[s2]))
+    joints[nk] = section_centre(verts, guess, [0.0, 1.0, 0.0], radius=max(span, 0.02 * height),
+                                thickness=0.01 * height, faces=faces)
+    return joints, ["Neck"]
+
+
+def place_missing_shoulders(verts: np.ndarray, joints: np.ndarray, missing: list[str],
+                            faces: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
+    """Place absent clavicles (:data:`PLACEMENT_RULES` ``"Shoulder"``); weights are not touched.
+
+    Returns:
+        (joints, placed names).
+    """
+    joints = np.array(joints, dtype=np.float64)
+    placed = []
+    s2 = JOINT_INDEX["Spine2"]
+    height = verts[:, 1].max() - verts[:, 1].min()
+    for side in ("Left", "Right"):
+        name = side + "Shoulder"
+        arm = JOINT_INDEX[side + "Arm"]
+        if name not in missing or not (np.isfinite(joints[s2]).all() and np.isfinite(joints[arm]).all()):
+            continue
+        d = joints[arm] - joints[s2]
+        guess = joints[s2] + np.array([0.4 * d[0], 0.75 * d[1], 0.4 * d[2]])
+        # Only front-to-back is centred: sideways the section runs into the arm.
+        c = section_centre(verts, guess, [1.0, 0.0, 0.0], radius=0.05 * height, thickness=0.01 * height, faces=faces)
+        joints[JOINT_INDEX[name]] = [guess[0], guess[1], c[2]]
+        placed.append(name)
+    return joints, placed
+
+
+def place_missing_joints(
+    verts: np.ndarray, weights: np.ndarray, joints: np.ndarray, missing: list[str], faces: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """Every placement rule that applies: hands, feet, then toes (they move weight; toes
+    need the foot), then Neck and clavicles. Joints a rule cannot place (its anchors are missing) stay NaN.
+
+    Args / Returns: as :func:`place_missing_toes`.
+    """
+    joints, weights, hands = place_missing_hands(verts, weights, joints, missing, faces)
+    joints, weights, feet = place_missing_feet(verts, weights, joints, missing, faces)
+    joints, weights, toes = place_missing_toes(verts, weights, joints, missing, faces)
+    joints, neck = place_missing_neck(verts, joints, missing, faces)
+    joints, shoulders = place_missing_shoulders(verts, joints, missing, faces)
+    placed = set(hands + feet + toes + neck + shoulders)
+    return joints, weights, [n for n in JOINT_NAMES if n in placed]
+
+
 def load_rigged_character(path: str | Path, char_id: str | None = None, licence: str = "unknown",
                           user_map: dict | None = None, require_all: bool = True) -> Character:
     """A rigged FBX/GLB file as a bind-frame :class:`Character`.
 
-    Missing toes are placed (:func:`place_missing_toes`) and listed in
-    ``meta["placed_joints"]``; any other missing joint raises ``ValueError`` when
-    ``require_all`` (training needs all 22), with the list in the message.
+    Joints the rig lacks are placed by :data:`PLACEMENT_RULES` (:func:`place_missing_joints`;
+    Spine1 of a two-segment spine is interpolated by the name matcher). They are marked
+    in ``Character.placed`` and listed in ``meta["placed_joints"]`` with their rules in
+    ``meta["placement_rules"]``; a joint no rule can place raises ``ValueError`` when
+    ``require_all`` (training needs all 22), with the list in the message. Unskinned
+    meshes follow :data:`autorig.io.character.UNSKINNED_RULE`; ``meta`` records the rule
+    and which meshes were kept rigid or dropped.
     """
-    from autorig.io.character import load_rigged
+    from autorig.io.character import UNSKINNED_RULE, load_rigged
 
     path = Path(path)
-    rc = load_rigged(path)
+    rc = load_rigged(path, anim=False)
     c22 = rc.to_22(user_map)
     verts = np.asarray(c22.rest_verts, dtype=np.float64)
     faces = np.asarray(c22.faces, dtype=np.int64)
@@ -454,16 +698,18 @@ def load_rigged_character(path: str | Path, char_id: str | None = None, licence:
     verts = verts @ R.T
     joints = joints @ R.T
     joints[~known] = np.nan
-    # Ground/scale first so toe placement works in bind units.
+    # Ground/scale first so the rules work in bind units.
     lo = verts[:, 1].min()
     h = verts[:, 1].max() - lo
     verts = (verts - [joints[0, 0], lo, joints[0, 2]]) / h
     joints = (joints - [joints[0, 0], lo, joints[0, 2]]) / h
-    joints, weights, placed = place_missing_toes(verts, weights, joints, missing)
+    joints, weights, placed = place_missing_joints(verts, weights, joints, missing, faces)
+    placed = [n for n in JOINT_NAMES if n in set(placed) | set(jmap.interpolated)]
     still = [n for n in JOINT_NAMES if not np.all(np.isfinite(joints[JOINT_INDEX[n]]))]
     if still and require_all:
-        raise ValueError(f"{path.name}: missing joints {still} (only toes can be placed)")
+        raise ValueError(f"{path.name}: missing joints {still} that no placement rule could place")
     verts, joints, _ = to_bind_frame(verts, joints)
+    mask = np.array([n in placed for n in JOINT_NAMES])
     return Character(
         id=char_id or _safe_id(path.stem),
         rest_verts=verts,
@@ -472,7 +718,16 @@ def load_rigged_character(path: str | Path, char_id: str | None = None, licence:
         rest_joints=joints,
         source=f"rigged:{path.name}",
         licence=licence,
-        meta={"missing_joints": missing, "placed_joints": placed, "file": str(path)},
+        placed=mask,
+        meta={
+            "missing_joints": missing,
+            "placed_joints": placed,
+            "placement_rules": {n: PLACEMENT_RULES[_rule_key(n)] for n in placed},
+            "unskinned_rule": UNSKINNED_RULE,
+            "rigid_meshes": list(rc.rigid_meshes),
+            "dropped_meshes": list(rc.dropped_meshes),
+            "file": str(path),
+        },
     )
 
 

@@ -31,6 +31,20 @@ from autorig.skeleton import (
 
 RIGGED_SUFFIXES = (".fbx", ".glb", ".gltf")
 
+#: What both readers do with a mesh that has no skin, recorded on every character.
+#: Game rigs hang accessories (all of a pack's swords and shields at once, on KayKit)
+#: on socket bones that carry no skin weight; a user re-attaches those, and they are
+#: not part of the body to rig. Parts hung on a body bone (a helmet on the head, a cape
+#: on the chest, the rigid limbs of a robot whose bones carry no skin at all) move with
+#: it and are part of the character. The rule looks at the skeleton only, never at mesh
+#: names, so a prop parented straight to a body bone (a pistol on a finger) is kept.
+UNSKINNED_RULE = (
+    "an unskinned mesh under a body joint (one with skin weight, or one the name matcher maps onto the 22, "
+    "or an ancestor of one) "
+    "is kept rigid with weight 1 to that joint; one under any other joint (hand slots, prop sockets) "
+    "or under no joint is dropped"
+)
+
 
 @dataclass
 class Clip:
@@ -126,8 +140,12 @@ class RiggedCharacter:
         up_axis, unit_meters: from the file ("Y" for glTF).
         unweighted: vertices that had no skin weight in the file (bound to their mesh's
             nearest joint).
-        dropped_meshes: names of mesh instances with no skin and no joint ancestor
-            (static props), left out of the character.
+        dropped_meshes: unskinned meshes left out of the character (:data:`UNSKINNED_RULE`).
+        rigid_meshes: unskinned meshes kept as rigid parts of a deforming joint (weight 1).
+        scene_verts: (V, 3) the same vertices placed by the file's node transforms alone,
+            without skinning (what a viewer that ignores skins shows; None when unknown).
+            An independent check on the bind frame: its extent matches ``rest_verts``'s
+            when the nodes rest in the bind pose.
     """
 
     rest_verts: np.ndarray
@@ -143,6 +161,8 @@ class RiggedCharacter:
     source: str = ""
     unweighted: int = 0
     dropped_meshes: list[str] = field(default_factory=list)
+    rigid_meshes: list[str] = field(default_factory=list)
+    scene_verts: np.ndarray | None = None
     _instances: list[int] = field(default_factory=list, repr=False)
 
     @property
@@ -190,8 +210,16 @@ class RiggedCharacter:
     def joint_map(self, user_map: dict[str, str | None] | None = None) -> JointMap:
         """How the joints map onto the 22 (name rules, plus deforming IK-named bones;
         ``user_map`` overrides both)."""
-        hints = _deform_hints(self.joint_names, self.parents, self.weights.sum(axis=0))
+        wsum = self.weights.sum(axis=0)
+        hints = _deform_hints(self.joint_names, self.parents, wsum)
         merged = dict(hints)
+        merged.update(user_map or {})
+        jm = match_skeleton(self.joint_names, self.parents, merged)
+        controls = _control_bones(jm, self.parents, wsum)
+        if not controls:
+            return jm
+        merged = {self.joint_names[s]: None for s in controls}
+        merged.update(hints)
         merged.update(user_map or {})
         return match_skeleton(self.joint_names, self.parents, merged)
 
@@ -282,6 +310,46 @@ def _deform_hints(names: list[str], parents, weight_sums: np.ndarray) -> dict[st
         claimed[target] = s
     return hints
 
+
+
+def _control_bones(jmap: JointMap, parents, weight_sums: np.ndarray) -> list[int]:
+    """Source joints the name matcher took for one of the 22 that are IK or control
+    targets: no skin weight in their whole subtree, and not below the joint that
+    matched their 22-parent (an IK foot parented to the rig's root, as the Quaternius
+    cyberpunk and mech rigs have). Such a bone says where an animator's handle sits,
+    not where the body bends; the joint is left to the placement rules instead."""
+    parents = [int(p) for p in parents]
+    S = len(parents)
+    sub = np.asarray(weight_sums, dtype=np.float64).copy()
+    order = sorted(range(S), key=lambda s: -_depth(s, parents))
+    for s in order:
+        if parents[s] >= 0:
+            sub[parents[s]] += sub[s]
+    out = []
+    for t in range(NUM_JOINTS):
+        s = int(jmap.source_of[t])
+        p = PARENTS[t]
+        if s < 0 or p < 0 or jmap.source_of[p] < 0 or sub[s] > 0:
+            continue
+        a, ps = parents[s], int(jmap.source_of[p])
+        while a >= 0 and a != ps:
+            a = parents[a]
+        if a != ps:
+            out.append(s)
+    return out
+
+
+def body_joints(names: list[str], parents, weight_sums: np.ndarray) -> np.ndarray:
+    """(S,) bool: joints that are part of the body for :data:`UNSKINNED_RULE`: they carry
+    skin weight, or the name matcher makes them (or a descendant) one of the 22."""
+    hints = _deform_hints(list(names), parents, weight_sums)
+    jm = match_skeleton(list(names), parents, hints)
+    out = np.asarray(weight_sums) > 0
+    for s in jm.source_of[jm.source_of >= 0]:
+        while s >= 0 and not out[s]:
+            out[s] = True
+            s = int(parents[s])
+    return out
 
 
 def _polar_rotation(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -391,14 +459,22 @@ def _load_fbx_rigged(path: Path, anim: bool = True) -> RiggedCharacter:
             else:
                 bind[j] = n2w[joint_nodes[j]]
 
-    verts, posed, faces, weights = [], [], [], []
-    kept, dropped, unweighted, off = [], [], 0, 0
-    for k in range(ninst):
+    verts, posed, scene, faces, weights = [], [], [], [], []
+    kept, dropped, rigid, unweighted, off = [], [], [], 0, 0
+    insts = [k for k in range(ninst) if len(d[f"inst{k}_faces"]) and len(d[f"inst{k}_verts"])]
+    # Skinned instances first: which joints deform decides the unskinned ones (UNSKINNED_RULE).
+    skinned = [k for k in insts if f"inst{k}_cl_bone" in d]
+    wsum = np.zeros(S)
+    for k in skinned:
+        cb = d[f"inst{k}_cl_bone"]
+        cols = np.array([jindex.get(int(n), -1) for n in cb])
+        wc = cols[d[f"inst{k}_w_cluster"]]
+        np.add.at(wsum, wc[wc >= 0], np.clip(d[f"inst{k}_w_value"][wc >= 0], 0, None))
+    deforms = body_joints([names[n] for n in joint_nodes], parents, wsum)
+    for k in skinned + [k for k in insts if k not in skinned]:
         pre = f"inst{k}_"
         v = d[pre + "verts"]
         f = d[pre + "faces"]
-        if len(f) == 0 or len(v) == 0:
-            continue
         node = int(d[pre + "node"])
         W = np.zeros((len(v), S))
         if pre + "cl_bone" in d:
@@ -413,22 +489,25 @@ def _load_fbx_rigged(path: Path, anim: bool = True) -> RiggedCharacter:
         else:
             a = node if node in jindex else None
             j = jindex[a] if a is not None else joint_ancestor(node)
-            if j < 0:
+            if j < 0 or not deforms[j]:
                 dropped.append(str(d[pre + "name"]))
                 continue
-            # A rigid part carried by a bone: weight 1 to that bone, placed where the
-            # bone's bind pose puts it.
+            # A rigid part carried by a deforming bone: weight 1 to that bone, placed
+            # where the bone's bind pose puts it.
             g2w = d[pre + "g2w"]
             rel = bind[j] @ np.linalg.inv(n2w[joint_nodes[j]]) @ g2w
             rest = v @ rel[:3, :3].T + rel[:3, 3]
             W[:, j] = 1.0
             fallback = j
+            rigid.append(str(d[pre + "name"]))
         W, zero = _normalise_rows(W)
         if zero.any():
             W[zero, fallback] = 1.0
             unweighted += int(zero.sum())
+        g2w = d[pre + "g2w"]
         verts.append(rest)
         posed.append(d[pre + "posed"])
+        scene.append(v @ g2w[:3, :3].T + g2w[:3, 3])
         faces.append(f + off)
         weights.append(W)
         kept.append(k)
@@ -440,7 +519,8 @@ def _load_fbx_rigged(path: Path, anim: bool = True) -> RiggedCharacter:
         rest_verts=np.concatenate(verts), faces=np.concatenate(faces), posed_verts=np.concatenate(posed),
         joint_names=[names[n] for n in joint_nodes], parents=parents, bind_matrices=bind,
         weights=np.concatenate(weights), up_axis=str(d["up_axis"]), unit_meters=float(d["unit_meters"]),
-        source=str(path), unweighted=unweighted, dropped_meshes=dropped, _instances=kept,
+        source=str(path), unweighted=unweighted, dropped_meshes=dropped, rigid_meshes=rigid,
+        scene_verts=np.concatenate(scene), _instances=kept,
     )
     if anim:
         fps = float(d["fps"])

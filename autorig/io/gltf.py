@@ -409,9 +409,86 @@ def _sample(times: np.ndarray, values: np.ndarray, interp: str, t: np.ndarray, p
     return (1 - u) * values[k] + u * values[k + 1]
 
 
+#: Largest disagreement, as a fraction of the skeleton's size, between two joints'
+#: ``W_j IBM_j`` for them to count as showing the same bind frame (float32 files).
+FRAME_TOL = 1e-3
+
+
+def _frame_deviation(A: np.ndarray, B: np.ndarray, pts: np.ndarray) -> float:
+    """How far two placements (4, 4) put skin-space points ``pts`` (K, 3) apart,
+    relative to the placed points' extent (scale-free)."""
+    pa = pts @ A[:3, :3].T + A[:3, 3]
+    pb = pts @ B[:3, :3].T + B[:3, 3]
+    size = float(np.linalg.norm(pa.max(0) - pa.min(0))) or 1.0
+    return float(np.linalg.norm(pa - pb, axis=1).max()) / size
+
+
+def skin_bind_frame(joint_world: np.ndarray, ibm: np.ndarray, candidates: list[np.ndarray],
+                    order: np.ndarray | None = None) -> tuple[np.ndarray, str]:
+    """Where a glTF skin's bind space sits in the world: the matrix ``G`` with
+    ``G v`` the bind-pose world position of a skin-space vertex ``v``.
+
+    glTF skins a vertex as ``sum_j w_j W_j IBM_j v`` (the mesh node's own transform is
+    ignored), so joint ``j`` stands at its bind transform exactly when ``W_j IBM_j = G``;
+    when the nodes rest in the bind pose every joint gives the same ``G``. Files whose
+    nodes rest in an animation pose leave only some joints there, and siblings under a
+    posed parent agree with each other on a wrong value, so a majority vote misleads.
+    ``G`` is therefore the first of the ``candidates`` (the mesh node's world matrix,
+    then the armature's: the frames exporters write inverse bind matrices against) that
+    at least one joint confirms; failing that, the root-most joint's ``W_j IBM_j``.
+
+    Args:
+        joint_world: (J, 4, 4) joint node-to-world in the nodes' stored pose.
+        ibm: (J, 4, 4) inverse bind matrices.
+        candidates: (4, 4) matrices to try, in order of preference.
+        order: (J,) joint indices root-most first (default: file order).
+    Returns:
+        (G (4, 4), which rule chose it: ``"candidate <i>"`` or ``"root joint"``).
+    """
+    M = joint_world @ ibm
+    pts = np.linalg.inv(ibm)[:, :3, 3]
+    order = np.arange(len(M)) if order is None else np.asarray(order)
+    for i, C in enumerate(candidates):
+        if any(_frame_deviation(M[k], C, pts) < FRAME_TOL for k in range(len(M))):
+            return np.asarray(C, dtype=np.float64).copy(), f"candidate {i}"
+    return M[order[0]].copy(), "root joint"
+
+
+def _primitives(d: "_Doc", mesh_index: int, path: Path):
+    """(verts (V, 3), faces (F, 3), attributes) of each triangle primitive of a mesh."""
+    for prim in d.j["meshes"][mesh_index]["primitives"]:
+        if prim.get("mode", 4) != 4:
+            continue
+        attr = prim["attributes"]
+        if "POSITION" not in attr:
+            continue
+        v = d.accessor(attr["POSITION"])
+        f = (d.accessor(prim["indices"]).reshape(-1) if "indices" in prim else np.arange(len(v))).astype(np.int64)
+        if len(f) % 3:
+            raise InputError(f"{path}: a triangle primitive has {len(f)} indices")
+        yield v, f.reshape(-1, 3), attr
+
+
+def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return v @ M[:3, :3].T + M[:3, 3]
+
+
 def read_rigged_gltf(path: str | Path, anim: bool = True):
-    """Read a skinned GLB/glTF into a :class:`autorig.io.character.RiggedCharacter`."""
-    from autorig.io.character import RiggedCharacter, _clip_from_world, _normalise_rows, _world_chain
+    """Read a skinned GLB/glTF into a :class:`autorig.io.character.RiggedCharacter`.
+
+    Frames: every vertex and bind matrix is put in the glTF world of the bind pose.
+    A skinned mesh's vertices and its skin's ``IBM_j^-1`` live in the skin's bind space,
+    which :func:`skin_bind_frame` places in the world (``G``): vertices become ``G v``
+    and bind matrices ``G IBM_j^-1``, so node scales and rotations on the armature, its
+    ancestors or the mesh nodes (100x scales, Z-up armatures) reach joints and vertices
+    alike. Several skins and meshes are merged, each with its own ``G``.
+
+    Unskinned meshes: see :mod:`autorig.io.character` (``UNSKINNED_RULE``): a mesh
+    under a joint that carries skin weight is kept as a rigid part of that joint; one
+    under a joint with no skin weight (hand slots, prop sockets) or under no joint is
+    dropped. Both lists are recorded on the character.
+    """
+    from autorig.io.character import RiggedCharacter, _clip_from_world, _normalise_rows, _world_chain, body_joints
 
     path = Path(path)
     d = _Doc(path)
@@ -456,35 +533,44 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
             n = int(parent[n])
         return jindex.get(n, -1)
 
+    def node_depth(n: int) -> int:
+        k = 0
+        while parent[n] >= 0:
+            n = int(parent[n])
+            k += 1
+        return k
+
     parents = np.array([joint_ancestor(n) for n in joint_nodes], dtype=np.int64)
     rest_world = _world_chain(local_mats(rest_t, rest_q, rest_s), parent)
+    mesh_nodes = [i for i, n in enumerate(nodes) if "mesh" in n]
+    frames: list[np.ndarray] = []
     bind = np.full((S, 4, 4), np.nan)
-    for sk in skins:
+    for si, sk in enumerate(skins):
+        jn = list(sk["joints"])
         if "inverseBindMatrices" in sk:
             ibm = d.accessor(sk["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
         else:
-            ibm = np.tile(np.eye(4), (len(sk["joints"]), 1, 1))
-        for k, n in enumerate(sk["joints"]):
+            ibm = np.tile(np.eye(4), (len(jn), 1, 1))
+        users = [i for i in mesh_nodes if nodes[i].get("skin") == si]
+        order = np.array(sorted(range(len(jn)), key=lambda k: (node_depth(jn[k]), k)))
+        root_parent = int(parent[jn[order[0]]])
+        cands = [rest_world[u] for u in users[:1]] + ([rest_world[root_parent]] if root_parent >= 0 else [np.eye(4)])
+        G, _ = skin_bind_frame(rest_world[jn], ibm, cands, order)
+        frames.append(G)
+        for k, n in enumerate(jn):
             if np.isnan(bind[jindex[n], 0, 0]):
-                bind[jindex[n]] = np.linalg.inv(ibm[k])
+                bind[jindex[n]] = G @ np.linalg.inv(ibm[k])
 
-    verts, faces, weights, off = [], [], [], 0
+    verts, scene, faces, weights, off = [], [], [], [], 0
     unweighted = 0
-    for ni, n in enumerate(nodes):
-        if "mesh" not in n or "skin" not in n:
+    for ni in mesh_nodes:
+        n = nodes[ni]
+        if "skin" not in n:
             continue
         sk = skins[n["skin"]]
+        G = frames[n["skin"]]
         cols = np.array([jindex[x] for x in sk["joints"]])
-        for prim in j["meshes"][n["mesh"]]["primitives"]:
-            if prim.get("mode", 4) != 4:
-                continue
-            attr = prim["attributes"]
-            if "POSITION" not in attr:
-                continue
-            v = d.accessor(attr["POSITION"])
-            f = (d.accessor(prim["indices"]).reshape(-1) if "indices" in prim else np.arange(len(v))).astype(np.int64)
-            if len(f) % 3:
-                raise InputError(f"{path}: a triangle primitive has {len(f)} indices")
+        for v, f, attr in _primitives(d, n["mesh"], path):
             W = np.zeros((len(v), S))
             k = 0
             while f"JOINTS_{k}" in attr and f"WEIGHTS_{k}" in attr:
@@ -498,12 +584,39 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
                 a = joint_ancestor(ni)
                 W[zero, a if a >= 0 else 0] = 1.0
                 unweighted += int(zero.sum())
-            verts.append(v)
-            faces.append(f.reshape(-1, 3) + off)
+            verts.append(_apply(G, v))
+            scene.append(_apply(rest_world[ni], v))
+            faces.append(f + off)
             weights.append(W)
             off += len(v)
     if not verts:
         raise InputError(f"{path}: no skinned triangle mesh in the file")
+    names = [str(nodes[n].get("name", f"joint{k}")) for k, n in enumerate(joint_nodes)]
+    deforms = body_joints(names, parents, np.concatenate(weights).sum(axis=0))
+
+    # Unskinned meshes (UNSKINNED_RULE in autorig.io.character).
+    rigid, dropped = [], []
+    for ni in mesh_nodes:
+        n = nodes[ni]
+        if "skin" in n:
+            continue
+        name = str(n.get("name") or j["meshes"][n["mesh"]].get("name") or f"mesh{n['mesh']}")
+        a = int(ni) if ni in jindex else None
+        jj = jindex[a] if a is not None else joint_ancestor(ni)
+        if jj < 0 or not deforms[jj]:
+            dropped.append(name)
+            continue
+        # Carried by a deforming bone: placed where that bone's bind pose puts it.
+        rel = bind[jj] @ np.linalg.inv(rest_world[joint_nodes[jj]]) @ rest_world[ni]
+        for v, f, _ in _primitives(d, n["mesh"], path):
+            W = np.zeros((len(v), S))
+            W[:, jj] = 1.0
+            verts.append(_apply(rel, v))
+            scene.append(_apply(rest_world[ni], v))
+            faces.append(f + off)
+            weights.append(W)
+            off += len(v)
+        rigid.append(name)
     rest = np.concatenate(verts)
     Wall = np.concatenate(weights)
     Fall = np.concatenate(faces)
@@ -514,11 +627,10 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
 
     M0 = rest_world[joint_nodes] @ np.linalg.inv(bind)
     posed = lbs(rest, Wall, M0)
-    names = [str(nodes[n].get("name", f"joint{k}")) for k, n in enumerate(joint_nodes)]
     ch = RiggedCharacter(
         rest_verts=rest, faces=Fall, posed_verts=posed, joint_names=names, parents=parents,
         bind_matrices=bind, weights=Wall, up_axis="Y", unit_meters=1.0, source=str(path),
-        unweighted=unweighted,
+        unweighted=unweighted, dropped_meshes=dropped, rigid_meshes=rigid, scene_verts=np.concatenate(scene),
     )
     if anim:
         for ai, a in enumerate(j.get("animations", [])):
