@@ -297,7 +297,7 @@ def test_rotnet_loss_leaves_masked_joints_out():
     mask[:, TOES] = 0
     full = rotnet_loss(pred, gt, joints, gt_bind, h)
     masked = rotnet_loss(pred, gt, joints, gt_bind, h, joint_mask=mask)
-    assert abs(float(masked.total) - float(full.total)) > 1e-6
+    assert abs(float(masked.total.detach()) - float(full.total.detach())) > 1e-6
     (grad,) = torch.autograd.grad(masked.total, pred)
     assert float(grad[:, TOES].abs().max()) == 0.0  # toes are leaves: nothing else depends on them
     assert float(grad[:, JOINT_INDEX["LeftFoot"]].abs().max()) > 0
