@@ -314,9 +314,9 @@ def test_skin_loss_merges_masked_joints_into_the_parent():
     mask[5:, TOES[0]] = 0
     batch = torch.tensor([0] * 5 + [1] * 5)
     full = soft_cross_entropy(logp, target, batch, 2)
-    assert float(soft_cross_entropy(logp, target, batch, 2, joint_mask=torch.ones(10, NUM_JOINTS))) == float(full)
+    assert soft_cross_entropy(logp, target, batch, 2, joint_mask=torch.ones(10, NUM_JOINTS)).item() == full.item()
     masked = soft_cross_entropy(logp, target, batch, 2, joint_mask=mask)
-    assert abs(float(masked) - float(full)) > 1e-6
+    assert abs(masked.item() - full.item()) > 1e-6
     (grad,) = torch.autograd.grad(masked, logits)
     assert float(grad[5:, TOES[0]].abs().max()) < 1e-7 and float(grad[:5, TOES[0]].abs().max()) > 0
     merged = merge_placed_weights(target, mask)
