@@ -193,3 +193,90 @@ Connections:  {
     assert len(m.verts) == 3 and len(m.faces) == 1
     with pytest.raises(InputError, match="no skeleton"):
         load_rigged(p)
+
+
+# ------------------------------------------------------------------ glTF node transforms
+
+
+def _armatured_gltf(path: Path, A: np.ndarray, mesh_node: str, posed: bool, matrix: bool) -> tuple:
+    """Write the stick figure of test_io_gltf as an exporter with an armature transform
+    ``A`` (4, 4) does: vertices in the skin's own space (``A^-1 v``), inverse bind
+    matrices relative to the armature, the root joint undoing ``A``. ``mesh_node``:
+    ``"armature"`` gives the mesh node ``A`` too (the Ultimate Modular Women files),
+    ``"none"`` leaves it at the scene root untransformed. ``posed`` rotates the left
+    elbow in the stored node pose (files that rest in an animation pose). ``matrix``
+    writes the armature transform as a node matrix instead of TRS.
+
+    Returns (world bind vertices (V, 3), world bind joints (22, 3))."""
+    import sys as _sys
+
+    _sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from test_io_gltf import make_character
+
+    from autorig.io.gltf import _ARRAY_BUFFER, _FLOAT, _UINT, _USHORT, _Builder, _glb_bytes, _top4
+
+    verts, faces, weights, b = make_character()
+    Ainv = np.linalg.inv(A)
+    vs = verts @ Ainv[:3, :3].T + Ainv[:3, 3]
+    T = np.tile(np.eye(4), (22, 1, 1))
+    T[:, :3, 3] = b
+    ibm = np.linalg.inv(T) @ A  # inverse of the joints' armature-relative bind matrices
+    bl = _Builder()
+    pos = bl.add(vs.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER, minmax=True)
+    ji, jw = _top4(weights)
+    jo = bl.add(ji.astype(np.uint16), _USHORT, "VEC4", _ARRAY_BUFFER)
+    wo = bl.add(jw, _FLOAT, "VEC4", _ARRAY_BUFFER)
+    ind = bl.add(faces.reshape(-1).astype(np.uint32), _UINT, "SCALAR")
+    ib = bl.add(np.transpose(ibm, (0, 2, 1)).reshape(22, 16).astype(np.float32), _FLOAT, "MAT4")
+    s = float(np.cbrt(np.linalg.det(A[:3, :3])))
+    R = A[:3, :3] / s
+    # quaternion (x, y, z, w) of R (a rotation about one axis here)
+    w_ = np.sqrt(max(1e-12, 1 + np.trace(R))) / 2
+    q = [(R[2, 1] - R[1, 2]) / (4 * w_), (R[0, 2] - R[2, 0]) / (4 * w_), (R[1, 0] - R[0, 1]) / (4 * w_), w_]
+    arm = ({"matrix": [float(x) for x in A.T.reshape(-1)]} if matrix else
+           {"translation": [float(x) for x in A[:3, 3]], "rotation": [float(x) for x in q], "scale": [s, s, s]})
+    nodes = [{"name": "Body", "mesh": 0, "skin": 0, **(arm if mesh_node == "armature" else {})},
+             {"name": "Armature", "children": [2 + PARENTS.index(-1)], **arm}]
+    for j in range(22):
+        p = PARENTS[j]
+        nd = {"name": "mixamorig:" + JOINT_NAMES[j]}
+        if p < 0:
+            nd["matrix"] = [float(x) for x in (Ainv @ T[j]).T.reshape(-1)]
+        else:
+            nd["translation"] = [float(x) for x in b[j] - b[p]]
+        kids = [2 + c for c in range(22) if PARENTS[c] == j]
+        if kids:
+            nd["children"] = kids
+        nodes.append(nd)
+    if posed:
+        nodes[2 + JOINT_INDEX["LeftForeArm"]]["rotation"] = [0.0, 0.0, float(np.sin(0.4)), float(np.cos(0.4))]
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0, 1]}], "nodes": nodes,
+           "meshes": [{"primitives": [{"attributes": {"POSITION": pos, "JOINTS_0": jo, "WEIGHTS_0": wo},
+                                       "indices": ind, "mode": 4}]}],
+           "skins": [{"joints": [2 + j for j in range(22)], "inverseBindMatrices": ib}],
+           "accessors": bl.accessors, "bufferViews": bl.views, "buffers": [{"byteLength": len(bl.blob)}]}
+    path.write_bytes(_glb_bytes(doc, bytes(bl.blob)))
+    return verts, b
+
+
+@pytest.mark.parametrize("mesh_node", ["armature", "none"])
+@pytest.mark.parametrize("posed", [False, True])
+@pytest.mark.parametrize("matrix", [False, True])
+def test_gltf_armature_transforms_reach_joints_and_vertices(tmp_path, mesh_node, posed, matrix):
+    """A 100x scale and a Z-up rotation on the armature (and on the mesh node, or not),
+    as TRS or as a matrix, with the nodes resting in the bind pose or in another pose:
+    the bind mesh and joints come out in the world frame the file means, together."""
+    c, s = np.cos(-np.pi / 2), np.sin(-np.pi / 2)
+    A = np.eye(4)
+    A[:3, :3] = 100.0 * np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    A[:3, 3] = [0.5, 0.0, -2.0]
+    p = tmp_path / "armature.glb"
+    verts, b = _armatured_gltf(p, A, mesh_node, posed, matrix)
+    rc = load_rigged(p, anim=False)
+    scale = np.ptp(verts[:, 1])
+    np.testing.assert_allclose(rc.rest_verts, verts, atol=1e-5 * scale)
+    order = [rc.joint_names.index("mixamorig:" + n) for n in JOINT_NAMES]
+    np.testing.assert_allclose(rc.bind_positions[order], b, atol=1e-5 * scale)
+    assert rc.height() == pytest.approx(scale, rel=1e-6)
+    moved = np.abs(rc.posed_verts - rc.rest_verts).max()
+    assert (moved > 1e-2 * scale) if posed else (moved < 1e-5 * scale)
