@@ -77,6 +77,10 @@ def test_explicit_poses_and_duplicate_ids(tmp_path):
     cfg = _cfg(tmp_path, [{"kind": "rigged", "root": str(a)}, {"kind": "rigged", "root": str(a)}])
     with pytest.raises(ValueError, match="same id"):
         plan_sources(cfg)
+    with pytest.raises(ValueError, match="share"):  # a share of nothing
+        plan_sources(_cfg(tmp_path, [{"kind": "anny", "count": 0}, {"kind": "rigged", "root": str(a), "share": 0.4}]))
+    with pytest.raises(ValueError, match="share"):
+        plan_sources(_cfg(tmp_path, [{"kind": "anny", "count": 2}, {"kind": "rigged", "root": str(a), "share": 1.0}]))
 
 
 def test_same_file_name_in_two_packs_gets_two_ids(tmp_path):

@@ -388,6 +388,9 @@ def plan_sources(cfg: dict) -> tuple[list["CharacterTask"], list[dict]]:
     fixed_poses = {si: (int(s["poses"]) if s.get("poses") is not None else None if si in shares else per_char)
                    for si, s in enumerate(ccfg["sources"])}
     base_samples = sum(n_of[si] * p for si, p in fixed_poses.items() if si not in shares and p is not None)
+    if base_samples == 0 and any(n_of[si] and fixed_poses[si] is None for si in shares):
+        raise ValueError("characters.sources[].share is a share of the other sources' samples, and they have none "
+                         "(give the source 'poses: N' instead)")
     for si, sh in shares.items():
         if fixed_poses[si] is None:
             fixed_poses[si] = max(1, int(round(sh / (1.0 - sum(shares.values())) * base_samples / n_of[si]))) \
