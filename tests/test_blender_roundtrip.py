@@ -90,6 +90,7 @@ def test_a_clip_added_by_animate_plays_in_blender(rigged, tmp_path):
     animate(out / "rigged.glb", bvh, walk, clip_name="swing")
     info = inspect_in_blender(walk, frames=[0.0, 6.0], action="swing")
     assert len(info["bones"]) == 22
+    assert _counts(info) == _counts(inspect_in_blender(out / "rigged.glb"))  # the look came along
     act = next(a for a in info["actions"] if a["name"] == "swing")
     assert act["frame_range"][1] - act["frame_range"][0] == pytest.approx((T - 1) * 24.0 / 24.0, abs=1.0)
     a, b = (np.asarray(x) for x in info["deformed"])

@@ -144,8 +144,14 @@ def animate(rigged, motion, output, preview=None, n_preview: int = 8, start: int
 
     anim = {"name": clip_name or motion.stem, "times": np.arange(len(frames)) / fps,
             "local_rot": rm.local_rot, "root_pos": rm.root_pos}
+    from autorig.io.look_readers import look_of_rig
+
+    # A rig whose file shows its T-pose (autorig rig's rigged.glb) keeps its look.
+    look = look_of_rig(rigged, c22.rest_verts)
+    normals = [p.normals for p in look.primitives] if look is not None else None
     with atomic_output_file(output) as tmp:
-        write_rigged_glb(tmp, c22.rest_verts, c22.faces, c22.weights, rest, animations=[anim])
+        write_rigged_glb(tmp, c22.rest_verts, c22.faces, c22.weights, rest, animations=[anim], look=look,
+                         normals=normals if normals and all(n is not None for n in normals) else None)
     t["write glb"] = time.perf_counter() - t0
     written = [str(output)]
     if preview:

@@ -282,3 +282,25 @@ def read_obj_with_look(path: Path):
         off += len(v)
     look = Look(prims, materials, tables.textures, tables.images, warnings)
     return np.concatenate(verts), np.concatenate(faces), "unknown", look
+
+
+def look_of_rig(path: Path, rest_verts: np.ndarray) -> Look | None:
+    """The look of a rigged file whose scene shows exactly ``rest_verts`` (V, 3), e.g. an
+    ``autorig rig`` rigged.glb read back for ``autorig animate``; None when the file has no
+    look, or its vertices are not those (another order, another pose), so nothing can be
+    mapped safely. Normals are kept only when they came with every primitive."""
+    path = Path(path)
+    try:
+        got = read_with_look(path, path.suffix.lower())
+    except (InputError, OSError, ValueError):
+        return None
+    if got is None:
+        return None
+    v, _, _, look = got
+    rest = np.asarray(rest_verts, dtype=np.float64)
+    if look is None or look.is_plain or v.shape != rest.shape:
+        return None
+    h = float(np.ptp(rest, axis=0).max()) or 1.0
+    if not np.abs(v - rest).max() <= 1e-5 * h:
+        return None
+    return look
