@@ -41,6 +41,7 @@ import math
 import os
 import tempfile
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator
@@ -724,7 +725,9 @@ def write_outputs(records: list[Record], out_dir: str | Path, header: str = "", 
     for name in dict.fromkeys(r.method for r in records):
         rs = [r for r in records if r.method == name and not r.error]
         if rs:
-            pj = np.nanmean(np.stack([r.per_joint for r in rs]), axis=0) if rs else np.full(22, np.nan)
+            with warnings.catch_warnings():  # a joint placed on every sample has no error: NaN, quietly
+                warnings.simplefilter("ignore", RuntimeWarning)
+                pj = np.nanmean(np.stack([r.per_joint for r in rs]), axis=0) if rs else np.full(22, np.nan)
             pj_rows.append([name] + [float(x) for x in pj])
     _write_csv(out / "per_joint.csv", ["method"] + list(sk.JOINT_NAMES), pj_rows)
     summary, counts = summarise(records)
