@@ -1,21 +1,24 @@
 """The shipped weights rig a held-out generated character.
 
 The character is the first test-split anny body of ``configs/data/cpu.yaml`` (the data the
-weights trained on, so it is held out by the builder's character split), posed with the
-config's own held-out poses. The bound comes from the measured figure in
-``autorig/weights/README.md`` (0.023 on these 4 poses): broken or untrained weights land
-far above it (random initialisation scores about 0.3 character heights; the previous
-release, with per-heatmap argmax, about 0.11 on the test split).
+weights trained on, so it is held out by the builder's character split), posed with 4 poses
+of the anatomical random sampler at the config's seed, from its test-split pose ids. Mocap is
+switched off (``HERMETIC_POSES``): the poses, and so the result, are the same on every machine,
+with or without ``../shared`` or Debian's BVH clips. Measured on exactly these poses (model
+card, "Accuracy by pose source"): per pose 0.108, 0.025, 0.041, 0.021, mean 0.049; the bound
+leaves a margin for other CPUs and libraries. Broken or untrained weights land far above it
+(random initialisation scores about 0.3 character heights; the previous release, with
+per-heatmap argmax, about 0.11 on the test split).
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from conftest import REPO_ROOT
+from conftest import HERMETIC_POSES, REPO_ROOT
 
-#: Measured mean MPJPE of the shipped weights on this character's poses (model card), with margin.
-MPJPE_BOUND = 0.06
+#: Measured mean MPJPE of the shipped weights on these 4 poses (0.049, model card), with margin.
+MPJPE_BOUND = 0.07
 
 
 @pytest.fixture(scope="module")
@@ -23,9 +26,10 @@ def held_out_character():
     pytest.importorskip("anny")
     from autorig.data.build import build_character, load_config, plan_characters
 
-    cfg = load_config(REPO_ROOT / "configs" / "data" / "cpu.yaml", ["poses.per_character=4"])
+    cfg = load_config(REPO_ROOT / "configs" / "data" / "cpu.yaml", ["poses.per_character=4"] + HERMETIC_POSES)
     task = next(t for t in plan_characters(cfg) if t.split == "test" and t.kind == "anny")
     arrays, _ = build_character(task, cfg)
+    assert all(str(c).startswith("random:") for c in arrays["clips"])  # no mocap, from any folder
     return task, arrays
 
 
@@ -41,7 +45,7 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
     from autorig.pipeline import Pipeline
 
     task, a = held_out_character
-    assert task.split == "test"
+    assert task.split == "test" and task.id == "anny_00006"
     pipe = Pipeline(weights=None)
     errs = []
     for p in range(a["verts"].shape[0]):

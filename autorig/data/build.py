@@ -485,20 +485,30 @@ def _clip_fractions(cfg: dict) -> dict[str, float]:
 
 
 def _bvh_source(cfg: dict):
-    """The worker's one mocap source (reading and retargeting every BVH once per process)."""
-    if "bvh" not in _WORKER:
+    """The worker's one mocap source (reading and retargeting every BVH once per process).
+
+    Configured roots that do not exist are left out, and named in a warning and in the
+    manifest (``pose_sources.bvh_roots_missing``): the poses they would have given come
+    from the random sampler instead, so a dataset built without them is a different one.
+    """
+    pc = cfg["poses"]
+    base = cfg.get("_base_dir", ".")
+    roots = [_resolve(base, r) for r in (pc.get("bvh_roots") or [])]
+    opts = (float(pc.get("min_distance_deg", 6.0)), int(pc.get("frame_step", 4)), pc.get("max_frames_per_clip"))
+    # Keyed by what it reads: one process may build from several configs (tests, evaluation scripts).
+    key = json.dumps([[str(r) for r in roots], opts])
+    if _WORKER.get("bvh_key") != key:
         from autorig.data.poses import BvhPoseSource
 
-        pc = cfg["poses"]
-        base = cfg.get("_base_dir", ".")
-        roots = [_resolve(base, r) for r in (pc.get("bvh_roots") or [])]
+        missing = [str(r) for r in roots if not r.exists()]
+        if missing:
+            print(f"build: bvh_roots not found, their share of poses comes from the random sampler: "
+                  f"{', '.join(missing)}", file=sys.stderr)
         roots = [r for r in roots if r.exists()]
         _WORKER["bvh"] = BvhPoseSource(
-            roots,
-            min_distance_deg=float(pc.get("min_distance_deg", 6.0)),
-            frame_step=int(pc.get("frame_step", 4)),
-            max_frames_per_clip=pc.get("max_frames_per_clip"),
+            roots, min_distance_deg=opts[0], frame_step=opts[1], max_frames_per_clip=opts[2],
         ) if roots else None
+        _WORKER["bvh_key"] = key
     return _WORKER["bvh"]
 
 
@@ -667,10 +677,12 @@ def _pose_mix(pc: dict) -> dict[str, float] | None:
 
 
 def _pose_provider(cfg: dict, split: str) -> PoseProvider:
+    # Keyed by the settings it reads, so a later config in the same process never gets a stale one.
+    key = json.dumps([split, cfg["seed"], cfg.get("_base_dir"), cfg["poses"]], sort_keys=True, default=str)
     cache = _WORKER.setdefault("pose_sources", {})
-    if split not in cache:
-        cache[split] = PoseProvider(cfg, split)
-    return cache[split]
+    if key not in cache:
+        cache[key] = PoseProvider(cfg, split)
+    return cache[key]
 
 
 def describe_pose_sources(cfg: dict) -> dict:
