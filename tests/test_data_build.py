@@ -289,7 +289,8 @@ def _small_cfg():
 
 
 def test_rigged_source_builds_with_placed_toes(shared_data, tmp_path):
-    """A rigged FBX without toes (Quaternius rig) builds; the placed toes reach the manifest."""
+    """A rigged FBX without toes and with a two-segment spine (Quaternius rig) builds; the joints
+    placed by rule reach the manifest and the shard's ``joint_placed`` mask, and no other."""
     pytest.importorskip("ufbx")
     from autorig.data.build import CharacterTask, _init_worker, build_character
 
@@ -299,7 +300,11 @@ def test_rigged_source_builds_with_placed_toes(shared_data, tmp_path):
     task = CharacterTask(index=0, id="rig_Female_Casual", kind="rigged", split="train", stylise=False,
                          path=str(path), licence="CC0-1.0")
     shard, summary = build_character(task, cfg)
-    assert summary["meta"]["placed_joints"] == ["LeftToeBase", "RightToeBase"]
+    from autorig.skeleton import JOINT_INDEX
+
+    placed = ["Spine1", "LeftToeBase", "RightToeBase"]
+    assert summary["meta"]["placed_joints"] == placed
+    assert sorted(np.flatnonzero(shard["joint_placed"])) == sorted(JOINT_INDEX[n] for n in placed)
     assert shard["verts"].shape[0] == 2 and shard["rest_verts"].shape[0] <= 800
     np.testing.assert_allclose(shard["weights"].sum(1), 1.0, atol=1e-5)
     assert summary["licence"] == "CC0-1.0" and summary["source"] == "rigged:Female_Casual.fbx"
