@@ -173,7 +173,7 @@ def _draw(ax, v, j, f, title):
 def _short(rec) -> str:
     names = {"proportions": str(rec.get("proportions", "")), "nonuniform_scale": "xz-scale",
              "shells": "+".join(rec.get("shells", [])) or "shells", "sheets": "+".join(rec.get("sheets", [])) or "sheets",
-             "lowpoly": "lowpoly", "holes": f"{len(rec.get('holes', []))} holes", "soup": f"soup:{rec.get('soup', '')}"}
+             "lowpoly": "lowpoly", "holes": f"holes x{len(rec.get('holes', []))}", "soup": f"soup:{rec.get('soup', '')}"}
     parts = [names[s] for s in rec.get("applied", [])]
     lines, cur = [], ""
     for p in parts or ["(none)"]:
@@ -229,9 +229,9 @@ def game_assets(args) -> int:
         shells, borders = _draw(ax, v, j, c.faces, "")
         ax.set_title(f"{title}\n{len(v)} verts, {shells} shells, {borders} open edges", fontsize=6.5)
     fig.suptitle(f"Top {real_rows} row(s): real game characters; below: anny bodies randomised toward game assets "
-                 f"(autorig.data.augment). Random poses, LBS ground truth; shells coloured, open borders orange, "
-                 f"red: ground-truth skeleton", fontsize=8.5)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=1.0 - 0.3 / (3.0 * rows), wspace=0.0, hspace=0.12)
+                 f"(autorig.data.augment).\nRandom poses, LBS ground truth; shells coloured, open borders orange, "
+                 f"red: ground-truth skeleton", fontsize=9)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=1.0 - 1.0 / (3.0 * rows), wspace=0.0, hspace=0.12)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

@@ -173,13 +173,30 @@ def test_holes_open_the_surface(body):
     from autorig.data.augment import punch_holes
 
     assert _boundary_edges(body.faces) == 0
-    out, rec = punch_holes(body, np.random.default_rng(9), count=3)
+    out, rec = punch_holes(body, np.random.default_rng(9), count=4)
     n = len(rec["holes"])
-    assert n >= 2 and all(h["faces"] >= 1 for h in rec["holes"])
+    assert n >= 1 and all(h["faces"] >= 1 for h in rec["holes"])
     assert len(out.faces) == len(body.faces) - sum(h["faces"] for h in rec["holes"])
     assert _boundary_edges(out.faces) >= 3 * n
     # The robust solid fill closes the holes: no joint falls outside for them.
     assert _joints_inside(out) >= _joints_inside(body)
+
+
+def test_holes_only_where_the_part_is_thick(body):
+    """Thin parts (wrists, ankles) cannot hold a hole at the SDF's resolution: the thickness gate."""
+    from autorig.data.augment import _thickness, hole_min_thickness, punch_holes
+
+    _, rec = punch_holes(body, np.random.default_rng(9), count=3, min_thickness=0.0)
+    assert len(rec["holes"]) == 3
+    _, rec = punch_holes(body, np.random.default_rng(9), count=3, min_thickness=1.0)
+    assert rec["holes"] == []
+    # The gate measures the part, not the ray's length: a hand is far thinner than the hips.
+    w = body.weights[body.faces].mean(1)
+    hand = np.flatnonzero(w[:, J["LeftHand"]] > 0.9)[:20]
+    hips = np.flatnonzero(w[:, J["Hips"]] > 0.9)[:20]
+    th_hand = _thickness(body.rest_verts, body.faces, hand)
+    th_hips = _thickness(body.rest_verts, body.faces, hips)
+    assert np.median(th_hand) < hole_min_thickness(64) < np.median(th_hips)
 
 
 def test_lowpoly_hits_the_requested_range(body):
@@ -254,8 +271,8 @@ def test_augment_character_is_deterministic_and_gated(body):
               "proportions": 1.0, "nonuniform_scale": 1.0}
     a, ra = augment_character(body, np.random.default_rng(21), params, max_vertices=1500)
     b, rb = augment_character(body, np.random.default_rng(21), params, max_vertices=1500)
-    assert ra == rb and ra["applied"] == ["proportions", "nonuniform_scale", "holes", "shells", "sheets",
-                                          "lowpoly", "soup"]
+    assert ra == rb and ra["applied"] == ["proportions", "nonuniform_scale", "shells", "sheets", "lowpoly",
+                                          "holes", "soup"]
     for k in ("rest_verts", "faces", "weights", "rest_joints"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
     assert a.meta["augment"] == ra
@@ -269,8 +286,8 @@ def test_augment_character_is_deterministic_and_gated(body):
 
 
 def test_builder_with_augment_keeps_ground_truth(tmp_path):
-    """A small anny build with every augmentation likely: LBS ground truth, joints inside the
-    SDF (the builder's bar), the recipe in the summary's meta."""
+    """A small anny build, every character augmented: LBS ground truth, joints inside the SDF
+    (the builder's bar), the recipe in the summary's meta."""
     pytest.importorskip("anny")
     from autorig.data.build import build_dataset, load_config
     from autorig.data.dataset import SPLITS, list_shards, load_shard
@@ -280,8 +297,7 @@ def test_builder_with_augment_keeps_ground_truth(tmp_path):
     overrides = ["characters.sources=[{kind: anny, count: 6}]", "characters.stylised_fraction=0.0",
                  "poses.per_character=2", "poses.mocap_fraction=0.0", "poses.random_count=100",
                  "mesh.max_vertices=1500", "sdf.resolution=64",
-                 "augment={prob: 1.0, shells: 0.8, holes: 0.6, lowpoly: 0.6, soup: 0.5, sheets: 0.6, "
-                 "proportions: 0.6, nonuniform_scale: 0.6}"]
+                 "augment={prob: 1.0}"]  # every character augmented, each step at its default rate
     cfg = load_config(None, overrides)
     m = build_dataset(cfg, tmp_path / "aug", workers=1, progress=False)
     assert m["failed"] == {} and m["total"]["characters"] == 6
@@ -312,8 +328,8 @@ def test_builder_with_augment_keeps_ground_truth(tmp_path):
                 total += vals.size
     assert len(set(applied)) >= 4
     assert total == 6 * 2 * NUM_JOINTS
-    # Without augmentation these poses keep ~96%; the misses are the plain bodies' (toes, knees
-    # of kneeling poses) plus the thinnest low-poly forearms.
+    # Without augmentation these poses keep 255/264; the misses are the plain bodies' (toes, knees
+    # of kneeling poses) plus a 568-vertex body's forearm and hand, about a voxel thick at R = 64.
     assert inside / total >= 0.95, f"{inside}/{total} joints inside"
 
 

@@ -395,12 +395,15 @@ HOLE_SITES = ("Neck", "LeftHand", "RightHand", "LeftFoot", "RightFoot", "random"
 
 
 def _thickness(verts: np.ndarray, faces: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """(N,) local thickness of the part under each triangle: a ray from its centroid along
-    either normal direction meets the surface again; the largest ball centred midway
-    that touches no surface has the part's local radius (a ray along a foot's length
-    would give the foot's length, the ball its height). Of the two sides, one is the
-    part and the other open air (no hit) or the gap to a neighbouring part: the larger
-    finite one counts; 0 where neither hits (an open sheet)."""
+    """(N,) local thickness of the part under each triangle.
+
+    A ray from the centroid along either normal direction meets the surface again; the
+    side with an odd number of crossings points into the solid (parity, whatever the
+    winding). The largest ball centred midway along that ray that touches no surface
+    has the part's local radius (a ray along a foot's length would give the foot's
+    length, the ball its height). Where parity cannot tell (open or overlapping
+    shells), the smaller side counts; 0 where neither ray hits (an open sheet).
+    """
     import trimesh
 
     from autorig.geometry.mesh_ops import closest_surface_points
@@ -416,18 +419,23 @@ def _thickness(verts: np.ndarray, faces: np.ndarray, tri: np.ndarray) -> np.ndar
     loc, ray, _ = trimesh.ray.ray_triangle.RayMeshIntersector(mesh).intersects_location(
         origins, dirs, multiple_hits=True)
     dist = np.linalg.norm(loc - origins[ray], axis=1)
-    first = np.full(len(origins), np.inf)
     ok = dist > 1e-5
+    first = np.full(len(origins), np.inf)
     np.minimum.at(first, ray[ok], dist[ok])
-    out = np.full(len(origins), np.inf)
+    hits = np.bincount(ray[ok], minlength=len(origins))
+    ball = np.full(len(origins), np.inf)
     hit = np.isfinite(first)
     if hit.any():
         mid = origins[hit] + dirs[hit] * (0.5 * first[hit, None])
         near, _ = closest_surface_points(verts, faces, mid)
-        out[hit] = 2.0 * np.linalg.norm(near - mid, axis=1)
-    a, b = out[: len(tri)], out[len(tri):]
-    both = np.stack([np.where(np.isfinite(a), a, -np.inf), np.where(np.isfinite(b), b, -np.inf)]).max(0)
-    return np.where(np.isfinite(both), both, 0.0)
+        ball[hit] = 2.0 * np.linalg.norm(near - mid, axis=1)
+    N = len(tri)
+    odd = hits % 2 == 1
+    a, b = ball[:N], ball[N:]
+    out = np.minimum(a, b)
+    out = np.where(odd[:N] & ~odd[N:], a, out)
+    out = np.where(odd[N:] & ~odd[:N], b, out)
+    return np.where(np.isfinite(out), out, 0.0)
 
 
 def hole_min_thickness(sdf_resolution: int) -> float:
@@ -438,7 +446,7 @@ def hole_min_thickness(sdf_resolution: int) -> float:
 
 
 def punch_holes(char: Character, rng: np.random.Generator, count: int | None = None,
-                radius: tuple[float, float] = (0.008, 0.025), tries: int = 16,
+                radius: tuple[float, float] = (0.008, 0.025), tries: int = 32,
                 min_thickness: float = 0.086) -> tuple[Character, dict]:
     """Delete small face patches, leaving open boundaries.
 
@@ -598,10 +606,11 @@ def nonuniform_scale(char: Character, rng: np.random.Generator,
 # The recipe
 # --------------------------------------------------------------------------------------
 
-#: Application order: shape (joints move) first; holes in the body itself (not in the
-#: shells, which hold no joints); added geometry on the final body; then decimation and
-#: soups, so the soup is of the mesh the shard stores.
-ORDER = ("proportions", "nonuniform_scale", "holes", "shells", "sheets", "lowpoly", "soup")
+#: Application order: shape (joints move) first, then added geometry on the final body,
+#: then topology, so holes and soups are of the mesh the shard stores (a decimation after
+#: the holes could collapse them). Holes land on the body's thick parts anyway: thin
+#: shells and sheets fail :func:`punch_holes`' thickness gate.
+ORDER = ("proportions", "nonuniform_scale", "shells", "sheets", "lowpoly", "holes", "soup")
 
 
 def augment_character(char: Character, rng: np.random.Generator, params: dict | None,
@@ -652,7 +661,10 @@ def augment_character(char: Character, rng: np.random.Generator, params: dict | 
         elif step == "lowpoly":
             out, det = lowpoly(out, r, lo_lp, hi_lp, cap)
         elif step == "holes":
-            out, det = punch_holes(out, r, min_thickness=hole_min_thickness(sdf_resolution))
+            # On the mesh the shard stores: the builder's own decimation could close them.
+            out, det = _fit_cap(out, cap)
+            h, dh = punch_holes(out, r, min_thickness=hole_min_thickness(sdf_resolution))
+            out, det = h, {**det, **dh}
         else:
             out, det = _fitting_soup(out, r, cap)
         rec["applied"].append(step)
@@ -663,6 +675,17 @@ def augment_character(char: Character, rng: np.random.Generator, params: dict | 
     meta = dict(char.meta)
     meta["augment"] = rec
     return out.replace(meta=meta), rec
+
+
+def _fit_cap(char: Character, cap: int | None) -> tuple[Character, dict]:
+    """The builder's decimation to ``mesh.max_vertices``, done here (it is then a no-op there)."""
+    if cap is None or char.num_vertices <= cap:
+        return char, {}
+    from autorig.geometry.mesh_ops import decimate, transfer_weights
+
+    v, f = decimate(char.rest_verts, char.faces, cap)
+    w = normalise_weights(transfer_weights(char.rest_verts, char.faces, char.weights, v))
+    return char.replace(rest_verts=v, faces=f, weights=w), {"fit_to_cap": len(v)}
 
 
 def _fitting_soup(char: Character, rng: np.random.Generator, cap: int | None) -> tuple[Character, dict]:
