@@ -658,7 +658,8 @@ class Pipeline:
         def out(x):  # network -> output frame (R_up @ file)
             return np.asarray(x, dtype=np.float64) / norm.scale + norm.offset
 
-        warnings = list(warnings) + _skeleton_warnings(sdf, joints, skel)
+        warnings = list(warnings) + list(getattr(prep.look, "warnings", None) or []) + \
+            _skeleton_warnings(sdf, joints, skel)
         if unposed.singular_vertices:
             warnings.append(f"{unposed.singular_vertices} vertices had a singular weight blend and were bound to "
                             "their dominant joint only")

@@ -167,6 +167,28 @@ def test_split_corners_keeps_every_corner(seed):
         assert len(np.unique(key, axis=0)) == len(vidx)  # no duplicate vertices
 
 
+def test_images_glTF_cannot_hold_become_png():
+    import io
+
+    from PIL import Image as PILImage
+
+    from _look_fixtures import png_bytes
+    from autorig.io.materials import Image, gltf_image, image_mime
+
+    png = png_bytes(8, 3)
+    assert gltf_image(Image(png, image_mime(png))) == (png, "image/png")  # kept bit for bit
+    buf = io.BytesIO()
+    PILImage.open(io.BytesIO(png)).save(buf, format="BMP")
+    bmp = buf.getvalue()
+    assert image_mime(bmp) == "image/bmp"
+    data, mime = gltf_image(Image(bmp, "image/bmp"))
+    assert mime == "image/png" and image_mime(data) == "image/png"
+    a = np.asarray(PILImage.open(io.BytesIO(data)).convert("RGB"))
+    np.testing.assert_array_equal(a, np.asarray(PILImage.open(io.BytesIO(png)).convert("RGB")))
+    with pytest.raises(ValueError, match="cannot convert"):
+        gltf_image(Image(b"not an image", "image/x-tga", "broken"))
+
+
 # ----------------------------------------------------------------------------- reading
 
 
@@ -297,6 +319,29 @@ def test_obj_with_mtl_and_texture(tmp_path, pipeline):
     back = trimesh.load(str(tmp_path / "out" / "unposed.obj"), process=False)
     geoms = list(back.geometry.values()) if isinstance(back, trimesh.Scene) else [back]
     assert any(getattr(g.visual, "uv", None) is not None for g in geoms)
+
+
+def test_obj_texture_in_another_format_and_a_broken_one(tmp_path, pipeline):
+    import io
+
+    from PIL import Image as PILImage
+
+    from autorig.io.mesh import load_mesh
+
+    parts, mats, images, _ = textured_parts(1500)
+    src = write_obj_mtl(tmp_path / "c.obj", parts, mats, images)
+    buf = io.BytesIO()
+    PILImage.open(io.BytesIO(images[0][0])).save(buf, format="BMP")
+    (tmp_path / "shirt.png").write_bytes(buf.getvalue())  # a BMP under the name the MTL gives
+    look = load_mesh(src).look
+    assert [im.mime for im in look.images] == ["image/png"]
+    got = np.asarray(PILImage.open(io.BytesIO(look.images[0].data)).convert("RGB"))
+    np.testing.assert_array_equal(got, np.asarray(PILImage.open(io.BytesIO(images[0][0])).convert("RGB")))
+    (tmp_path / "shirt.png").write_bytes(b"garbage, not an image")
+    result = rig(pipeline, src, tmp_path / "out", formats=("glb",))
+    assert any("cannot be decoded" in w for w in result.warnings)
+    doc, _ = _glb(tmp_path / "out" / "rigged.glb")
+    assert len(_prims(doc)) == 3 and "images" not in doc.j
 
 
 def test_textured_fbx(tmp_path, pipeline):

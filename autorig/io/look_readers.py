@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from autorig.errors import InputError
-from autorig.io.materials import Image, Look, Material, Primitive, Texture, TextureRef, image_mime, split_corners
+from autorig.io.materials import (GLTF_MIMES, Image, Look, Material, Primitive, Texture, TextureRef, gltf_image,
+                                  image_mime, split_corners)
 
 #: Sampler for textures from formats without one (repeat, linear, mipmapped).
 DEFAULT_SAMPLER = {"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT": 10497}
@@ -72,10 +73,18 @@ class _Images:
         self.textures: list[Texture] = []
         self._by_bytes: dict[bytes, int] = {}
 
-    def add(self, data: bytes, name: str) -> int:
+    def add(self, data: bytes, name: str) -> int | None:
+        """Texture index of an image (PNG/JPEG kept as they are, other formats such as TGA
+        converted to PNG for glTF), or None when it cannot be decoded."""
         key = data
         if key not in self._by_bytes:
-            self.images.append(Image(data, image_mime(data), name))
+            img = Image(data, image_mime(data, fallback="application/octet-stream"), name)
+            if img.mime not in GLTF_MIMES:
+                try:
+                    img = Image(*gltf_image(img), name)
+                except ValueError:
+                    return None
+            self.images.append(img)
             self.textures.append(Texture(len(self.images) - 1, dict(DEFAULT_SAMPLER), name))
             self._by_bytes[key] = len(self.textures) - 1
         return self._by_bytes[key]
@@ -103,7 +112,11 @@ def read_fbx_with_look(path: Path):
                                 "embedded nor beside the file; left out")
                 continue
             data = f.read_bytes()
-        tex_index[i] = tables.add(data, Path(str(d["tex_relative"][i]) or name).stem or name)
+        t = tables.add(data, Path(str(d["tex_relative"][i]) or name).stem or name)
+        if t is None:
+            warnings.append(f"texture {name or i} cannot be decoded; left out")
+            continue
+        tex_index[i] = t
 
     materials = []
     for m in range(len(d.get("mat_names", []))):
@@ -214,7 +227,11 @@ def obj_materials(obj_path: Path) -> tuple[dict[str, int], list[Material], _Imag
                 if f is None:
                     warnings.append(f"texture {fn} of material {name} not found; left out")
                     return None
-                return TextureRef(tables.add(f.read_bytes(), f.stem))
+                t = tables.add(f.read_bytes(), f.stem)
+                if t is None:
+                    warnings.append(f"texture {fn} of material {name} cannot be decoded; left out")
+                    return None
+                return TextureRef(t)
 
             kd = _floats_of(m.get("kd", ""), 3, (0.8, 0.8, 0.8))
             alpha = float(_floats_of(m.get("d", ""), 1, (1.0,))[0]) if "d" in m else \
