@@ -60,7 +60,9 @@ _LEGS = ("Hips", "Spine", "LeftUpLeg", "RightUpLeg", "LeftLeg", "RightLeg")
 
 
 def _u(rng, lo, hi) -> float:
-    return float(rng.uniform(lo, hi))
+    # Ranges from a character's own landmarks can come out reversed (a short-legged alien's
+    # knee above its hips' margin); numpy refuses those.
+    return float(rng.uniform(min(lo, hi), max(lo, hi)))
 
 
 # --------------------------------------------------------------------------------------

@@ -106,7 +106,9 @@ def _sym(values: dict[str, float]) -> np.ndarray:
 
 
 def _u(rng, lo, hi):
-    return float(rng.uniform(lo, hi))
+    # Ranges from a character's own landmarks can come out reversed (a short-legged alien's
+    # knee above its hips' margin); numpy refuses those.
+    return float(rng.uniform(min(lo, hi), max(lo, hi)))
 
 
 def _style_big_head(rng):
