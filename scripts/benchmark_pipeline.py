@@ -207,13 +207,16 @@ def batch(n_meshes: int, jobs: int, weights: str | None, size: int) -> list[dict
         shutil.move(Path(td) / "m0" / "character.mtl", src / "character.mtl")
         files = sorted(src.glob("*.obj"))
         # Baseline: one process per mesh, as a shell loop over the folder runs them.
-        wall, rss = 0.0, 0.0
+        wall, rss, reports = 0.0, 0.0, []
         for f in files:
-            w, r, rc = _timed_rss(rig + [str(f), "-o", str(Path(td) / "loop" / f.stem)] + extra, env)
+            out = Path(td) / "loop" / f.stem
+            w, r, rc = _timed_rss(rig + [str(f), "-o", str(out)] + extra, env)
             wall, rss = wall + w, max(rss, r)
             if rc != 0:
                 raise RuntimeError(f"autorig rig {f.name} failed (exit {rc})")
-        rows.append({"run": f"{n_meshes} x autorig rig (baseline)", "wall_s": wall, "peak_rss_mb": rss})
+            reports.append({"process_s": w, **json.loads((out / "report.json").read_text())["timings_s"]})
+        rows.append({"run": f"{n_meshes} x autorig rig (baseline)", "wall_s": wall, "peak_rss_mb": rss,
+                     "fresh_process": reports})
         for j in sorted({1, jobs}):
             out = Path(td) / f"out-j{j}"
             w, r, rc = _timed_rss(rig + [str(src), "-o", str(out), "--jobs", str(j)] + extra, env)
@@ -282,6 +285,11 @@ def main() -> int:
         print(f"{'run':<34} {'wall s':>7} {'mesh/s':>7} {'RSS MB':>7}")
         for b in brows:
             print(f"{b['run']:<34} {b['wall_s']:>7.1f} {b['meshes_per_s']:>7.2f} {b['peak_rss_mb']:>7.0f}")
+        fresh = brows[0]["fresh_process"]
+        med = {k: statistics.median(r[k] for r in fresh) for k in ("process_s", "load", "total")}
+        print(f"one autorig rig process (median of {len(fresh)}): {med['process_s']:.2f} s whole process; "
+              f"report.json timings_s.total {med['total']:.2f} s, of which load {med['load']:.2f} s (a fresh "
+              "process's load also imports trimesh and torch; compare the warm load above)")
         par = brows[-1]
         print(f"throughput target (>= 1 mesh/s with --jobs {args.jobs}): {par['meshes_per_s']:.2f} -> "
               f"{'met' if par['meshes_per_s'] >= 1.0 else 'NOT met'}; peak RSS target (<= 1500 MB per worker): "
