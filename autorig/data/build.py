@@ -417,7 +417,9 @@ def plan_sources(cfg: dict) -> tuple[list["CharacterTask"], list[dict]]:
     chosen = set(rank[: int(round(frac * len(raw)))])
     tasks = []
     for i, r in enumerate(raw):
-        sty = i in chosen or (r.get("copy", 0) > 0)
+        # A source can opt out (``stylise: false``): real characters already have game
+        # proportions, and the augment section gives them shells and sheets.
+        sty = (i in chosen and bool(ccfg["sources"][r["source"]].get("stylise", True))) or (r.get("copy", 0) > 0)
         # None: the source takes poses.per_character (so plans of older configs are unchanged)
         poses = fixed_poses[r["source"]] if r["source"] in shares or ccfg["sources"][r["source"]].get("poses") \
             is not None else None

@@ -13,7 +13,7 @@
 # (load average 5.7), i.e. ~1.3 s per sample at 36 poses. The manifest's timings give the measured figure;
 # poses.per_character=9 (4,492 samples) is the fallback if a build runs over.
 # Without ../shared (a user's machine) the rigged source is optional: the build is the 3,000 anny samples
-# on random poses only, and the manifest lists the missing roots under "missing".
+# on random and rest-like poses only, and the manifest lists the missing roots under "missing".
 name: cpu_real
 seed: 2026
 workers: 2
@@ -26,13 +26,22 @@ characters:
       split_list: real_characters.yaml
       licence: "CC0-1.0 (Quaternius, KayKit; see ../shared/data/characters/SOURCES.md)"
       optional: true
-  stylised_fraction: 0.4
+      stylise: false   # already game-proportioned; `augment` gives them shells, sheets, low poly
+  stylised_fraction: 0.4   # ranked over all characters; the rigged source opts out (120 of 300 anny bodies)
   # anny bodies and files missing from the split list; real characters follow real_characters.yaml (70/14/16 %)
   split_fractions: {train: 0.85, val: 0.075, test: 0.075}
 poses:
   per_character: 10
-  mocap_fraction: 0.5
-  bvh_roots: ["../../../shared/data/motion/cmu", "/usr/share/assimp/models/BVH"]
+  mocap_fraction: 0.5   # ignored when `mix` is given (kept for the manifest)
+  # Pose kinds (autorig/data/poses.py): retargeted mocap frames, the anatomical random sampler,
+  # rest-like poses (T, A at 30-50 deg, arms down, arms forward; RestPoseSource) and frame 0 of every
+  # clip (the calibration poses users' files are often in). A kind without poses in a split passes
+  # its share on pro rata (recorded under pose_sources.kinds_unavailable).
+  mix: {mocap: 0.45, random: 0.3, rest: 0.15, tpose_frames: 0.1}
+  rest_count: 2000
+  rest_exact: 0.1
+  # every BVH of the motion folder (five skeleton conventions, 74 clips) and Debian's assimp-testmodels
+  bvh_roots: ["../../../shared/data/motion", "/usr/share/assimp/models/BVH"]
   frame_step: 4
   min_distance_deg: 8.0
   max_frames_per_clip: 200
@@ -41,10 +50,10 @@ poses:
   yaw: true
   tilt_prob: 0.3
   tilt_deg: 10.0
-  # PLACEHOLDER (poses engineer / coordinator): the pose-kind mix, e.g. `mix: {...}`. Absent = current
-  # behaviour (mocap_fraction of mocap frames, the rest random).
-# PLACEHOLDER (augmentation engineer / coordinator): the `augment:` section. Absent = current behaviour
-# (no augmentation beyond stylised_fraction).
+# Game-asset mesh randomisation per character (autorig/data/augment.py), anny and real alike; the
+# probability of game proportions is halved for rigged characters (proportions_rigged).
+augment: {prob: 0.6, shells: 0.5, holes: 0.3, lowpoly: 0.5, lowpoly_range: [300, 8000], soup: 0.2, sheets: 0.3,
+          proportions: 0.4, proportions_rigged: 0.5, nonuniform_scale: 0.3, nonuniform_range: [0.85, 1.15]}
 mesh:
   max_vertices: 4000
 sdf:
