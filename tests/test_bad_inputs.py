@@ -211,7 +211,7 @@ def test_failed_run_keeps_previous_output(corpus, weights, tmp_path):
 
 def test_usage_errors_exit_2(corpus, weights):
     d, _ = corpus
-    p = _run_cli(["rig", str(d / "yup.obj"), "-o", str(d / "u"), "--format", "glb,fbx"], d)
+    p = _run_cli(["rig", str(d / "yup.obj"), "-o", str(d / "u"), "--format", "glb,usd"], d)
     assert p.returncode == 2 and "Traceback" not in p.stderr and not (d / "u").exists()
     p = _run_cli(["rig", str(d / "yup.obj")], d)  # -o missing
     assert p.returncode == 2 and "Traceback" not in p.stderr
