@@ -300,14 +300,18 @@ def test_bvh_source_static_clip_keeps_fewer_frames_than_moving(tmp_path):
     assert np.array_equal(same.frames("bvh:clips/dance"), src.frames("bvh:clips/dance"))
 
 
-def _real_bvh_roots() -> list[Path]:
-    return [p for p in (ASSIMP_BVH, SHARED / "motion" / "cmu") if p.is_dir() and any(p.glob("*.bvh"))]
+def _real_bvh_root(source: str, request) -> Path:
+    """One named mocap folder, read explicitly (never one in place of the other)."""
+    if source == "assimp":
+        if not (ASSIMP_BVH.is_dir() and any(ASSIMP_BVH.glob("*.bvh"))):
+            pytest.skip("Debian's assimp-testmodels is not installed")
+        return ASSIMP_BVH
+    return request.getfixturevalue("shared_data") / "motion" / "cmu"
 
 
-def test_bvh_source_on_real_mocap():
-    roots = _real_bvh_roots()
-    if not roots:
-        pytest.skip("no BVH mocap here (assimp-testmodels or ../shared/data/motion/cmu)")
+@pytest.mark.parametrize("source", ["assimp", "shared"])
+def test_bvh_source_on_real_mocap(source, request):
+    roots = [_real_bvh_root(source, request)]
     files = sorted(f for r in roots for f in r.glob("*.bvh"))[:3]
     src = BvhPoseSource(files, min_distance_deg=6.0, frame_step=4)
     assert not src.skipped

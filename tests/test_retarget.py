@@ -274,19 +274,20 @@ def test_retargeter_reports_unusable_sources():
         build_retargeter(["a", "b"], [-1, 0], np.zeros((2, 3)), tpose())
 
 
-def _walk_clip() -> Path | None:
-    p = ASSIMP_BVH / "01_01.bvh"
-    if p.is_file():
+def _walk_clip(source: str, request) -> Path:
+    """The walk clip of one named source, read explicitly (never one in place of the other)."""
+    if source == "assimp":
+        p = ASSIMP_BVH / "01_01.bvh"
+        if not p.is_file():
+            pytest.skip("Debian's assimp-testmodels is not installed")
         return p
     # CMU subject 7 trial 1 is a plain walk (a salsa has leg lifts that break the knee checks)
-    p = SHARED / "motion" / "cmu_daz_Przestr" / "07_01.bvh"
-    return p if p.is_file() else None
+    return request.getfixturevalue("shared_data") / "motion" / "cmu_daz_Przestr" / "07_01.bvh"
 
 
-def test_retargeted_cmu_walk_keeps_legs_the_right_way_up():
-    clip = _walk_clip()
-    if clip is None:
-        pytest.skip("no CMU clip: install Debian's assimp-testmodels or provide ../shared/data/motion/cmu")
+@pytest.mark.parametrize("source", ["assimp", "shared"])
+def test_retargeted_cmu_walk_keeps_legs_the_right_way_up(source, request):
+    clip = _walk_clip(source, request)
     from autorig.io.bvh import read_bvh
 
     out = retarget_motion(read_bvh(clip), tpose())

@@ -504,8 +504,10 @@ def _bvh_source(cfg: dict):
 
         missing = [str(r) for r in roots if not r.exists()]
         if missing:
-            print(f"build: bvh_roots not found, their share of poses comes from the random sampler: "
-                  f"{', '.join(missing)}", file=sys.stderr)
+            # Only a note: the clips of the roots that exist still make up the mocap share;
+            # with no root at all that share goes to the other pose kinds (manifest: bvh_roots_missing).
+            print(f"build: bvh_roots not found, their clips are left out (see the manifest's "
+                  f"pose_sources.bvh_roots_missing): {', '.join(missing)}", file=sys.stderr)
         roots = [r for r in roots if r.exists()]
         _WORKER["bvh"] = BvhPoseSource(
             roots, min_distance_deg=opts[0], frame_step=opts[1], max_frames_per_clip=opts[2],
