@@ -297,6 +297,9 @@ def test_rigged_glb_keeps_a_multi_primitive_textured_glb(tmp_path, pipeline):
     assert "map_Kd textures/tex0.png" in mtl and "norm textures/tex1.png" in mtl
     assert (out / "textures" / "tex0.png").read_bytes() == images[0][0]
     assert (out / "textures" / "tex2.jpg").read_bytes() == images[2][0]
+    report = json.loads((out / "report.json").read_text())
+    assert report["look"] == {"meshes": 2, "primitives": 3, "uv_sets": 2, "colored_primitives": 1, "materials": 3,
+                              "textures": 3, "images": 3}
 
 
 def test_obj_with_mtl_and_texture(tmp_path, pipeline):

@@ -352,6 +352,7 @@ def build_report(result, written: list[str], export_times: dict, pipe=None) -> d
         "timings_s": {k: round(float(v), 4) for k, v in t.items()},
         "export_timings_s": {k: round(float(v), 4) for k, v in export_times.items()},
         "warnings": list(result.warnings),
+        "look": _look_summary(result),
         "joints": {n: {"posed": [round(float(x), 6) for x in result.posed_joints[i]],
                        "bind": [round(float(x), 6) for x in result.bind_joints[i]],
                        "confidence": (None if result.confidence is None else round(float(result.confidence[i]), 4))}
@@ -359,6 +360,12 @@ def build_report(result, written: list[str], export_times: dict, pipe=None) -> d
         "outputs": list(written) + (["report.json"] if "report.json" not in written else []),
         "machine": {"python": platform.python_version(), "platform": platform.platform()},
     }
+
+
+def _look_summary(result) -> dict:
+    from autorig.io.materials import look_summary
+
+    return look_summary(getattr(result, "look", None))
 
 
 def _version() -> str:

@@ -364,3 +364,15 @@ def look_normals(result) -> list[np.ndarray] | None:
                 smooth = smooth_normals(result.unposed_verts, result.faces, weld_key=result.input_verts)
             out.append(smooth[p.verts_index])
     return out
+
+
+def look_summary(look: Look | None) -> dict:
+    """What report.json says about the look: counts of meshes, primitives, UV sets,
+    coloured primitives, materials, textures and images (zeros and one primitive when None)."""
+    if look is None:
+        return {"meshes": 1, "primitives": 1, "uv_sets": 0, "colored_primitives": 0, "materials": 0,
+                "textures": 0, "images": 0}
+    return {"meshes": len({p.mesh for p in look.primitives}), "primitives": len(look.primitives),
+            "uv_sets": max((len(p.uvs) for p in look.primitives), default=0),
+            "colored_primitives": sum(p.colors is not None for p in look.primitives),
+            "materials": len(look.materials), "textures": len(look.textures), "images": len(look.images)}
