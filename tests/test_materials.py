@@ -215,6 +215,43 @@ def test_glb_look_is_read(tmp_path):
     assert [im.mime for im in look.images] == ["image/png", "image/png", "image/jpeg"]
 
 
+def test_unskinned_node_transforms_match_trimesh(tmp_path):
+    """Nested TRS and matrix nodes, a mirroring scale and an instanced mesh: the scene
+    reader puts every vertex where trimesh (node transforms only) does, and a mirrored
+    instance keeps its faces' outside out."""
+    import trimesh
+
+    from _look_fixtures import _Bin
+    from autorig.geometry.rotations import axis_angle_to_matrix
+    from autorig.io.mesh import load_mesh
+
+    tet = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], dtype=np.float64)
+    tf = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])  # outward
+    b = _Bin()
+    mesh = {"primitives": [{"attributes": {"POSITION": b.acc(tet, 5126, "VEC3", 34962, minmax=True)},
+                            "indices": b.acc(tf.reshape(-1), 5125, "SCALAR", 34963)}]}
+    R = np.eye(4)
+    R[:3, :3] = np.asarray(axis_angle_to_matrix(np.array([0.3, -0.5, 0.2])))
+    R[:3, 3] = (1.0, 2.0, -1.0)
+    nodes = [{"translation": [0.5, 0, 0], "rotation": [0, 0.3826834, 0, 0.9238795], "scale": [2, 2, 2],
+              "children": [1, 2], "mesh": 0},
+             {"matrix": R.T.reshape(-1).tolist(), "mesh": 0},
+             {"scale": [-1, 1, 1], "translation": [0, 3, 0], "mesh": 0}]
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": nodes, "meshes": [mesh],
+           "accessors": b.accessors, "bufferViews": b.views,
+           "buffers": [{"byteLength": len(b.blob), "uri": "t.bin"}]}
+    (tmp_path / "t.bin").write_bytes(bytes(b.blob))
+    (tmp_path / "t.gltf").write_text(json.dumps(doc))
+    m = load_mesh(tmp_path / "t.gltf")
+    sc = trimesh.load(str(tmp_path / "t.gltf"), process=False)
+    ref = np.concatenate([trimesh.transform_points(sc.geometry[g].vertices, T)
+                          for T, g in (sc.graph[n] for n in sc.graph.nodes_geometry)])
+    assert _same_point_sets(m.verts, ref, 1e-6)
+    for k in range(3):
+        f = m.faces[4 * k: 4 * k + 4]
+        assert trimesh.Trimesh(m.verts, f, process=False).volume > 0  # outward faces, mirrored one too
+
+
 def test_gltf_with_external_buffer_and_images(tmp_path):
     from autorig.io.mesh import load_mesh
 
