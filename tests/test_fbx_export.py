@@ -108,3 +108,36 @@ def test_fbx_has_the_mixamo_rig_the_take_and_the_look(rigged_fbx):
     h = float(np.ptp(result.input_verts[:, 1]))
     err = max(cKDTree(result.input_verts).query(pts)[0].max(), cKDTree(pts).query(result.input_verts)[0].max())
     assert err < 0.01 * h, f"input_pose in the FBX is {err / h:.4f} heights off"
+
+
+def test_a_failing_fbx_writer_leaves_no_output(tmp_path, monkeypatch):
+    """Whatever goes wrong in Blender becomes one InputError, and the atomic output folder
+    is not created (the GLB written before it is not left behind either)."""
+    import autorig.io.fbx_export as fe
+    from autorig.commands.rig import rig_to_folder
+    from autorig.errors import InputError
+    from autorig.pipeline import Pipeline
+
+    def broken(task, timeout=0, **args):
+        raise InputError("Blender glb_to_fbx failed: RuntimeError: simulated")
+
+    monkeypatch.setattr(fe, "bpy_available", lambda: True)
+    monkeypatch.setattr(fe, "run_blender", broken)
+    parts, mats, images, _ = textured_parts(800)
+    src = write_textured_gltf(tmp_path / "c.glb", parts, mats, images)
+    with pytest.raises(InputError, match="simulated"):
+        rig_to_folder(src, tmp_path / "out", formats=["glb", "fbx"], pipeline=Pipeline(weights=None, threads=1))
+    assert not (tmp_path / "out").exists()
+    assert [x.name for x in tmp_path.iterdir()] == ["c.glb"]
+
+
+@bpy_required
+def test_blender_child_errors_are_one_line(tmp_path):
+    from autorig.errors import InputError
+    from autorig.io.fbx_export import inspect_in_blender
+
+    bad = tmp_path / "bad.glb"
+    bad.write_bytes(b"glTF\x02\x00\x00\x00garbage")
+    with pytest.raises(InputError) as e:
+        inspect_in_blender(bad)
+    assert str(e.value).startswith("Blender inspect failed") and "\n" not in str(e.value)
