@@ -464,6 +464,23 @@ def test_tpose_and_weight_views(page):
     assert page.console == []
 
 
+def test_an_animated_glb_alone(browser, rig_folder):
+    """``autorig view wave.glb``: the animate output is the model; the folder's other GLB adds clips.
+
+    (After the tests on ``page``: it moves the shared browser.)"""
+    v = _ViewProcess(rig_folder / "wave.glb")
+    try:
+        _open(browser, v.url)
+        assert browser.js("window.autorigViewer.error") is None
+        assert browser.js("window.autorigViewer.main") == "wave.glb"
+        assert "wave" in browser.js("window.autorigViewer.clips")
+        assert browser.js("document.querySelector('input[name=mode][value=input]').disabled") is True
+        browser.js("window.autorigViewer.setMode('tpose')")
+        assert browser.console == []
+    finally:
+        v.stop()
+
+
 def test_textures_of_the_rig_are_shown(browser, tmp_path):
     """A textured, three-material input: rigged.glb keeps its look and the page draws it.
 

@@ -235,6 +235,8 @@ async function main() {
     o.value = o.textContent = n;
     $('joint').appendChild(o);
   }
+  // A GLB that is not autorig rig's (an animate output viewed alone) may have no input pose.
+  document.querySelector('input[name=mode][value=input]').disabled = !inputPose;
   $('clip').addEventListener('change', (e) => selectClip(e.target.value));
   $('play').addEventListener('click', () => {
     if (api.mode !== 'clip') setMode('clip');
