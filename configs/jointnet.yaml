@@ -39,6 +39,7 @@ decode:
   w_overlap: 5.0        # skeleton: penalty per shared peak between a left and a right limb
   w_face: 10.0          # skeleton: weight of the knee/toe facing cue when naming left and right
 train:
+  init_from: null      # start from this checkpoint's weights (fine-tuning); --resume takes precedence
   epochs: 30
   batch_size: 2
   optimizer: adam

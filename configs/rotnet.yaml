@@ -27,6 +27,7 @@ model:
 loss:
   bind_weight: 1.0      # weight of the bind-pose position term (character heights) vs the angle (radians)
 train:
+  init_from: null      # start from this checkpoint's weights (fine-tuning); --resume takes precedence
   epochs: 60
   batch_size: 128
   optimizer: adam

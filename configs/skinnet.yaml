@@ -31,6 +31,7 @@ filter:
   threshold: 0.2
   influence_threshold: 1.0e-4   # RigNet precision/recall: a joint influences a vertex when its weight > this
 train:
+  init_from: null      # start from this checkpoint's weights (fine-tuning); --resume takes precedence
   epochs: 40
   batch_size: 4
   optimizer: adam

@@ -123,6 +123,11 @@ def main(argv=None) -> int:
                 print(f"resumed from {out_dir / 'last.pt'} at step {step} (epoch {start_epoch}, +{epoch_step} steps)")
                 for w in common.resume_warnings(st, len(train_ds), dc["root"]):
                     print(f"warning: {w}")
+    if step == 0 and tc.get("init_from"):
+        # fine-tuning: another run's weights, with a fresh optimiser and schedule
+        common.init_from_checkpoint(tc["init_from"], model, "rotnet")
+        if rt.is_main:
+            print(f"initialised from {tc['init_from']}")
     logger = MetricLogger(out_dir, enabled=rt.is_main, tensorboard=tc.get("tensorboard", True), resume=args.resume)
     steplog = common.StepLog(out_dir, rt.is_main, args.resume)
     max_steps = tc.get("max_steps")

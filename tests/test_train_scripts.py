@@ -100,3 +100,32 @@ def test_resume_continues_exactly(net, synth_root, tmp_path):
     assert torch.load(b / "last.pt", weights_only=True)["step"] == 5
     with open(b / "metrics.csv", newline="") as f:
         assert [int(float(r["step"])) for r in csv.DictReader(f)] == [2, 3, 4, 5]
+
+
+@pytest.mark.parametrize("net", ["rotnet", "skinnet"])
+def test_init_from_starts_from_the_source_weights(net, synth_root, tmp_path):
+    """train.init_from: the first step's loss equals the source run's loss at its own next
+    step's input weights, i.e. training starts from the source's weights; a run from scratch
+    with the same seed starts elsewhere. A checkpoint of another network is one error line."""
+    src, ft, scratch = tmp_path / "src", tmp_path / "ft", tmp_path / "scratch"
+    _run(net, synth_root, src, ["train.epochs=3", "train.max_steps=3"])
+    # lr 0: the weights never move, so every logged loss is that of the initial weights
+    _run(net, synth_root, ft, ["train.epochs=1", "train.max_steps=2", "train.lr=0",
+                               f"train.init_from={src / 'last.pt'}"])
+    _run(net, synth_root, scratch, ["train.epochs=1", "train.max_steps=2", "train.lr=0"])
+    w_src = torch.load(src / "last.pt", weights_only=True)["model"]
+    w_ft = torch.load(ft / "last.pt", weights_only=True)["model"]
+    w_scr = torch.load(scratch / "last.pt", weights_only=True)["model"]
+    params = [k for k, v in w_src.items() if v.is_floating_point() and "running" not in k]
+    assert all(torch.equal(w_src[k], w_ft[k]) for k in params)
+    assert not all(torch.equal(w_src[k], w_scr[k]) for k in params)
+    assert _steps(ft)[1] != _steps(scratch)[1]
+
+    other = "rotnet" if net == "skinnet" else "skinnet"
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    args = [sys.executable, str(REPO / "scripts" / f"train_{net}.py"), "--config", str(REPO / "configs" / f"{net}.yaml"),
+            f"data.root={synth_root}", f"out_dir={tmp_path / 'bad'}", "threads=1", "train.tensorboard=false",
+            f"train.init_from={REPO / 'autorig' / 'weights' / (other + '.pt')}", *SMALL[net]]
+    r = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
+    assert r.returncode != 0
+    assert "init_from" in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr[-2000:]

@@ -117,6 +117,27 @@ def try_resume(out_dir: Path, model, opt, sched, scaler, device) -> dict | None:
     return st
 
 
+def init_from_checkpoint(path: str | Path, model, net: str) -> None:
+    """Start training from another run's weights (fine-tuning), not its optimiser or step.
+
+    The checkpoint must be of the same network with the same architecture; a mismatch is
+    an InputError (one line) rather than a silent partial load. ``--resume`` takes
+    precedence: a resumed run already holds the fine-tuned weights.
+    """
+    from autorig.errors import InputError
+
+    from .runtime import unwrap
+
+    st = load_checkpoint(path)
+    if st.get("net") != net:
+        raise InputError(f"train.init_from: {path} is a {st.get('net')!r} checkpoint, not {net!r}")
+    try:
+        unwrap(model).load_state_dict(st["model"])
+    except RuntimeError as e:
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise InputError(f"train.init_from: {path} does not fit this model ({first})") from None
+
+
 def resume_warnings(st: dict, n_train: int, data_root: str) -> list[str]:
     """Reasons a resumed run will not continue the saved one exactly (printed, not fatal)."""
     from .checkpoint import manifest_hash
