@@ -152,8 +152,17 @@ def read_summary(path: Path) -> list[dict]:
 _WORKER: dict = {}
 
 
-def init_worker(options: dict) -> None:
-    """Once per worker process: the pipeline and its networks."""
+def init_worker(options: dict, child: bool = False) -> None:
+    """Once per worker process: the pipeline and its networks.
+
+    In a child (``child``), Ctrl-C is the parent's to handle (it stops the pool), and
+    SIGTERM unwinds like an exception, so a half-written output folder is removed.
+    """
+    if child:
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, _exit_on_term)
     from autorig.pipeline import Pipeline
 
     pipe = Pipeline(weights=options["weights"], device=options["device"], max_vertices=options["max_vertices"],
@@ -164,6 +173,10 @@ def init_worker(options: dict) -> None:
         _ = pipe.models  # networks load here, before the first mesh, not inside its timing
     except Exception as e:  # noqa: BLE001 - reported with the first task
         _WORKER["load_error"] = e
+
+
+def _exit_on_term(signum, frame) -> None:
+    raise SystemExit(128 + signum)
 
 
 def rig_one(task: Task) -> Row:
@@ -253,7 +266,7 @@ def _run_pool(todo: list[Task], options: dict, jobs: int, record) -> None:
 
     # spawn, not fork: torch's thread pools and the parent's state do not survive a fork.
     ex = ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=mp.get_context("spawn"),
-                             initializer=init_worker, initargs=(options,))
+                             initializer=init_worker, initargs=(options, True))
     futures = {ex.submit(rig_one, t): t for t in todo}
     pending = set(futures)
     try:
@@ -266,9 +279,14 @@ def _run_pool(todo: list[Task], options: dict, jobs: int, record) -> None:
                 row = Row(t.input, t.output, "failed", error="the worker process died (crash or out of memory)")
             record(row)
     except BaseException:
+        # Ctrl-C (or a bug here): stop now rather than after the running rigs. The workers
+        # clean up their half-written folders on SIGTERM (init_worker).
         for f in pending:
             f.cancel()
-        ex.shutdown(wait=False, cancel_futures=True)
+        for proc in list((getattr(ex, "_processes", None) or {}).values()):
+            if proc.is_alive():
+                proc.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
         raise
     ex.shutdown(wait=True)
 
