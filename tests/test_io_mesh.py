@@ -97,7 +97,7 @@ def test_guess_up_axis_single_dominant_extent():
 
 def test_fbx_meshes_as_posed_in_file(shared_data):
     files = sorted((shared_data / "characters").glob("*/*.fbx"))
-    assert len(files) == 17
+    assert len(files) >= 17  # the folder grows; SOURCES.md lists what is there
     for f in files:
         m = load_mesh(f)
         assert m.up_axis == "Y", f.name
