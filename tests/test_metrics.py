@@ -213,3 +213,29 @@ def test_deformation_and_repose_hand_case():
     assert e == pytest.approx(0.0, abs=1e-12)
     e2 = M.repose_error(verts, w_root, bind, verts, w_child, bind, R, 2.0, par)
     assert e2 == pytest.approx(np.sqrt(2) / 2)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_far_and_mirrored_counts_side_swaps(seed):
+    """Swapping the two legs of a posed skeleton makes exactly the displaced leg joints far
+    and mirrored; a uniform shift below the threshold makes none; a large shift makes every
+    joint far but none mirrored (it is no nearer the partner's ground truth)."""
+    rng = np.random.default_rng(seed)
+    gt = _tpose(1.0) + rng.normal(0, 0.005, (sk.NUM_JOINTS, 3))
+    h = 1.0
+    assert M.far_and_mirrored(gt, gt, h) == (0.0, 0.0)
+    assert M.far_and_mirrored(gt + 0.05, gt, h) == (0.0, 0.0)
+    far, mir = M.far_and_mirrored(gt + [0.3, 0.0, 0.0], gt, h)
+    assert far == 1.0
+    swapped = gt.copy()
+    legs = [sk.JOINT_INDEX[s + n] for s in ("Left", "Right") for n in ("Leg", "Foot", "ToeBase")]
+    flip = list(sk.FLIP_PERMUTATION)
+    swapped[legs] = gt[[flip[j] for j in legs]]
+    # the legs are 0.18 h apart: a swapped leg joint is far from its own GT, near its partner's
+    far, mir = M.far_and_mirrored(swapped, gt, h)
+    assert far == pytest.approx(len(legs) / sk.NUM_JOINTS) and mir == far
+    valid = np.ones(sk.NUM_JOINTS, bool)
+    valid[sk.JOINT_INDEX["LeftToeBase"]] = False
+    far_v, mir_v = M.far_and_mirrored(swapped, gt, h, valid)
+    assert mir_v == pytest.approx((len(legs) - 1) / (sk.NUM_JOINTS - 1))

@@ -187,6 +187,31 @@ def mpjpe(pred: np.ndarray, gt: np.ndarray, height: float | np.ndarray) -> np.nd
     return float(out) if np.ndim(out) == 0 else out
 
 
+def far_and_mirrored(pred: np.ndarray, gt: np.ndarray, height: float, valid: np.ndarray | None = None,
+                     threshold: float = 0.1) -> tuple[float, float]:
+    """Share of joints placed badly, and the share placed on the mirror-image limb.
+
+    A joint is *far* when it is more than ``threshold`` heights from its ground truth, and
+    *mirrored* when it is far and nearer the ground truth of its left/right partner
+    (:data:`autorig.skeleton.FLIP_PERMUTATION`) than its own: a side swap, the failure a
+    randomly facing body invites. Centre joints are their own partners, so never mirrored.
+
+    Args:
+        pred, gt: (22, 3) joints in the 22-joint order; height: GT character height;
+        valid: (22,) bool, joints to score (default all; a partner outside it still counts).
+    Returns:
+        (far share, mirrored share), both over the scored joints.
+    """
+    pred, gt = np.asarray(pred, float), np.asarray(gt, float)
+    keep = np.ones(len(gt), bool) if valid is None else np.asarray(valid, bool)
+    own = np.linalg.norm(pred - gt, axis=-1) / height
+    partner = np.linalg.norm(pred - gt[list(sk.FLIP_PERMUTATION)], axis=-1) / height
+    far = own > threshold
+    mirrored = far & (partner < own) & (np.asarray(sk.FLIP_PERMUTATION) != np.arange(len(gt)))
+    n = max(int(keep.sum()), 1)
+    return float(far[keep].sum() / n), float(mirrored[keep].sum() / n)
+
+
 def matched_mpjpe(pred: np.ndarray, gt: np.ndarray, height: float) -> float:
     """MPJPE for skeletons of different topology: mean distance over the Hungarian pairs.
 

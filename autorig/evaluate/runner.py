@@ -531,7 +531,7 @@ class ExternalMethod(Method):
 # Scoring
 # --------------------------------------------------------------------------------------
 
-METRIC_KEYS = ("mpjpe", "s_emd", "iou", "precision", "recall", "cd_j2j", "cd_j2b", "cd_b2b",
+METRIC_KEYS = ("mpjpe", "far_joints", "mirrored_joints", "s_emd", "iou", "precision", "recall", "cd_j2j", "cd_j2b", "cd_b2b",
                "skin_precision", "skin_recall", "skin_l1", "skin_dist_avg", "skin_dist_max",
                "unposed_error", "repose_error", "rot_err", "rot_err_nonleaf")
 #: joints whose global rotation the posed joint positions constrain (leaves' are free)
@@ -561,6 +561,9 @@ def score(sample: Sample, pred: Prediction, tolerance: np.ndarray) -> tuple[dict
     if pred.same_topology:
         out["mpjpe"] = M.mpjpe(P, gt, h)
         per_joint[keep] = M.per_joint_error(P, gt, h)
+        # the partner's GT is needed even when it is not scored, so the full 22 go in
+        full = np.asarray(pred.joints, np.float64)
+        out["far_joints"], out["mirrored_joints"] = M.far_and_mirrored(full, sample.joints, h, valid)
     else:
         r, c, cost = M.hungarian_match(P, gt)
         out["mpjpe"] = float(cost[r, c].mean() / h)
