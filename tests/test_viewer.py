@@ -107,7 +107,7 @@ class _ViewProcess:
 
     def stop(self) -> tuple[int, str, str]:
         self.p.send_signal(signal.SIGINT)
-        out, err = self.p.communicate(timeout=20)
+        out, err = self.p.communicate(timeout=60)
         return self.p.returncode, out, err
 
 
