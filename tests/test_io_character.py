@@ -280,3 +280,32 @@ def test_gltf_armature_transforms_reach_joints_and_vertices(tmp_path, mesh_node,
     assert rc.height() == pytest.approx(scale, rel=1e-6)
     moved = np.abs(rc.posed_verts - rc.rest_verts).max()
     assert (moved > 1e-2 * scale) if posed else (moved < 1e-5 * scale)
+
+
+def test_detached_weighted_bone_goes_to_the_nearest_joint():
+    """A weighted bone that is neither inside nor above the body's mapped chain (a second
+    root carrying a hat) gives its skin to the 22-joint nearest its vertices; bones of
+    the chain, and weightless ones, are left to the usual folding."""
+    import numpy as np
+
+    from autorig.io.character import detached_bone_targets
+    from autorig.skeleton import JOINT_INDEX, JOINT_NAMES, match_skeleton
+
+    names = ["Root"] + list(JOINT_NAMES) + ["HatBone", "Prop"]
+    parents = [-1] + [(-1 if p < 0 else p + 1) for p in __import__("autorig.skeleton", fromlist=["PARENTS"]).PARENTS]
+    parents[1] = 0                                   # Hips under the armature root
+    parents += [-1, -1]                              # HatBone and Prop: roots of their own
+    jmap = match_skeleton(names, parents)
+    rng = np.random.default_rng(0)
+    rest = rng.normal(size=(22, 3))
+    head = rest[JOINT_INDEX["Head"]]
+    verts = np.concatenate([rng.normal(size=(20, 3)), head + 0.01 * rng.normal(size=(5, 3))])
+    W = np.zeros((25, len(names)))
+    W[:20, 1 + JOINT_INDEX["Spine"]] = 1.0           # body skin on a mapped joint
+    W[20:, names.index("HatBone")] = 1.0             # the hat on the detached bone
+    out = detached_bone_targets(W, verts, parents, jmap, rest)
+    assert out == {names.index("HatBone"): JOINT_INDEX["Head"]}
+    # the armature root above the chain is not detached even when it carries weight
+    W[:2, 0] = 1.0
+    W[:2, 1 + JOINT_INDEX["Spine"]] = 0.0
+    assert names.index("Root") not in detached_bone_targets(W, verts, parents, jmap, rest)

@@ -201,3 +201,18 @@ def test_ik_foot_handles_are_not_feet(shared_data):
 
     c = load_rigged_character(shared_data / "characters" / "quaternius_cyberpunk_kit" / "Character.glb")
     assert {"LeftFoot", "RightFoot", "LeftToeBase", "RightToeBase"} <= set(c.meta["placed_joints"])
+
+
+@pytest.mark.parametrize("name", ["Cowboy", "Goblin"])
+def test_skin_on_a_second_root_bone_follows_the_head(shared_data, name):
+    """Quaternius's Cowboy hat and Goblin eyes are skinned to a root bone of their own,
+    beside the body's chain. Folded into the root they would stay with the Hips when the
+    head turns; they go to the nearest joint (the Head) and the choice is recorded."""
+    from autorig.data.characters import load_rigged_character
+    from autorig.skeleton import JOINT_INDEX
+
+    c = load_rigged_character(shared_data / "characters" / "quaternius_rig" / f"{name}.fbx")
+    assert c.meta["reattached_bones"] == {"Bone": "Head"}
+    # nothing above the shoulders is skinned to the Hips any more
+    high = c.rest_verts[:, 1] > c.rest_joints[JOINT_INDEX["Neck"], 1]
+    assert high.sum() > 30 and c.weights[high, JOINT_INDEX["Hips"]].max() < 1e-6

@@ -726,6 +726,8 @@ def load_rigged_character(path: str | Path, char_id: str | None = None, licence:
             "unskinned_rule": UNSKINNED_RULE,
             "rigid_meshes": list(rc.rigid_meshes),
             "dropped_meshes": list(rc.dropped_meshes),
+            # skin on bones beside the body's chain (hats, eyes), given to the nearest joint
+            "reattached_bones": dict(c22.reattached),
             "file": str(path),
         },
     )

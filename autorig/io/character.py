@@ -113,6 +113,9 @@ class Character22:
     jmap: JointMap
     clips: list[Clip22] = field(default_factory=list)
     up_axis: str = "unknown"
+    #: weighted bones outside the body's hierarchy and the joint their skin went to
+    #: (:func:`detached_bone_targets`)
+    reattached: dict[str, str] = field(default_factory=dict)
     source: str = ""
 
     @property
@@ -230,10 +233,15 @@ class RiggedCharacter:
         jmap = self.joint_map(user_map)
         if (jmap.source_of < 0).all():
             raise InputError(f"{self.source}: no joint matches any of the 22 skeleton joints")
-        w22 = self.weights @ jmap.weight_matrix()
+        rest_joints = fill_missing_joints(self.bind_positions, jmap)
+        M = jmap.weight_matrix()
+        reattached = detached_bone_targets(self.weights, self.rest_verts, self.parents, jmap, rest_joints)
+        for s_, t in reattached.items():
+            M[s_] = 0.0
+            M[s_, t] = 1.0
+        w22 = self.weights @ M
         s = w22.sum(axis=1, keepdims=True)
         w22 = w22 / np.where(s > 0, s, 1.0)
-        rest_joints = fill_missing_joints(self.bind_positions, jmap)
         clips = []
         for c in self.clips:
             T = c.num_frames
@@ -260,6 +268,7 @@ class RiggedCharacter:
         return Character22(
             rest_verts=self.rest_verts.copy(), faces=self.faces.copy(), weights=w22,
             rest_joints=rest_joints, jmap=jmap, clips=clips, up_axis=self.up_axis, source=self.source,
+            reattached={self.joint_names[s_]: JOINT_NAMES[t] for s_, t in reattached.items()},
         )
 
     # filled by the FBX reader for evaluated_posed_verts
@@ -270,6 +279,50 @@ class RiggedCharacter:
 # --------------------------------------------------------------------------------------
 # Shared helpers
 # --------------------------------------------------------------------------------------
+
+
+def detached_bone_targets(weights: np.ndarray, verts: np.ndarray, parents, jmap: JointMap,
+                          rest_joints: np.ndarray) -> dict[int, int]:
+    """Skin on bones outside the body's hierarchy: which of the 22 joints takes it.
+
+    Some rigs skin accessories to a bone of their own beside the body's chain (a second
+    root: Quaternius's Cowboy hat and Goblin eyes hang on a root ``Bone``). Folding such a
+    bone into its nearest kept ancestor would give its skin to the Hips (the root), and
+    the hat would stay behind when the head moves. A weighted bone is *detached* when
+    neither it nor any ancestor is one of the mapped joints and it is no ancestor of one;
+    its skin goes to the mapped 22-joint nearest the weighted centroid of its vertices.
+
+    Args:
+        weights: (V, S) source skin weights; verts: (V, 3) bind mesh; parents: (S,) source
+        parents; jmap: the name mapping; rest_joints: (22, 3) bind joints (NaN = missing).
+    Returns:
+        ``{source bone index: 22-joint index}`` for the detached weighted bones.
+    """
+    parents = np.asarray(parents)
+    mapped = {int(s) for s in jmap.source_of if s >= 0}
+    above_mapped: set[int] = set()
+    for s in mapped:
+        a = int(parents[s])
+        while a >= 0:
+            above_mapped.add(a)
+            a = int(parents[a])
+    have = np.flatnonzero(np.isfinite(rest_joints).all(1))
+    out: dict[int, int] = {}
+    for s in np.flatnonzero(weights.sum(0) > 0):
+        if s in above_mapped:
+            continue
+        a, inside = int(s), False
+        while a >= 0:
+            if a in mapped:
+                inside = True
+                break
+            a = int(parents[a])
+        if inside or not len(have):
+            continue
+        w = weights[:, s]
+        c = (w[:, None] * verts).sum(0) / w.sum()
+        out[int(s)] = int(have[np.argmin(np.linalg.norm(rest_joints[have] - c, axis=1))])
+    return out
 
 _CONTROL_TOKENS = re.compile(r"(?i)(?<![a-z])(ik|fk|ctrl|control)(?![a-z])|(?<=[a-z])(IK|FK)(?![a-z])")
 
