@@ -1149,27 +1149,15 @@ def tta_logits_overlapped(model, x, pool):
     """
     import torch
 
-    from autorig.models.jointnet import _turn
-    from autorig.skeleton import FLIP_PERMUTATION
+    from autorig.models.jointnet import tta_combine, tta_views
 
     def half(mirror: bool):
         # inference_mode is per thread: the caller's does not reach the pool's thread.
         with torch.inference_mode():
-            xm = torch.flip(x, dims=[-3]) if mirror else x
-            return model(torch.cat([_turn(xm, k) for k in range(4)]))[-1].float()
+            return model(tta_views(x, mirror))[-1].float()
 
     mirrored = pool.submit(half, True)
-    outs = [half(False), mirrored.result()]
-    flip = torch.as_tensor(FLIP_PERMUTATION, device=x.device)
-    acc = None
-    for mirror, out in zip((False, True), outs):
-        out = out.reshape(4, x.shape[0], *out.shape[1:])
-        for k in range(4):
-            o = _turn(out[k], 4 - k)
-            if mirror:
-                o = torch.flip(o, dims=[-3])[:, flip]
-            acc = o if acc is None else acc + o
-    return acc / 8.0
+    return tta_combine(half(False), mirrored.result())
 
 
 def _default_weights():

@@ -398,6 +398,34 @@ def _turn(a: torch.Tensor, quarter_turns: int) -> torch.Tensor:
     return a
 
 
+def tta_views(x: torch.Tensor, mirror: bool) -> torch.Tensor:
+    """The four quarter turns of ``x`` (mirrored along x first when ``mirror``), stacked
+    along the batch: (4B, 1, R, R, R). One half of :func:`tta_logits`'s eight views."""
+    xm = torch.flip(x, dims=[-3]) if mirror else x
+    return torch.cat([_turn(xm, k) for k in range(4)])
+
+
+def tta_combine(plain: torch.Tensor, mirrored: torch.Tensor) -> torch.Tensor:
+    """Average the last-stack logits of both halves' views (:func:`tta_views`), each
+    mapped back to the input's frame (a mirrored view's left/right channels swapped back).
+
+    Args:
+        plain, mirrored: (4B, 22, r, r, r) logits of ``tta_views(x, False/True)``.
+    Returns:
+        (B, 22, r, r, r).
+    """
+    flip = torch.as_tensor(FLIP_PERMUTATION, device=plain.device)
+    acc = None
+    for mirror, out in ((False, plain), (True, mirrored)):
+        out = out.reshape(4, out.shape[0] // 4, *out.shape[1:])
+        for k in range(4):
+            o = _turn(out[k], 4 - k)
+            if mirror:
+                o = torch.flip(o, dims=[-3])[:, flip]
+            acc = o if acc is None else acc + o
+    return acc / 8.0
+
+
 @torch.no_grad()
 def tta_logits(model: "JointNet", x: torch.Tensor) -> torch.Tensor:
     """Last-stack logits averaged over the 8 exact grid symmetries the network was trained
@@ -409,16 +437,4 @@ def tta_logits(model: "JointNet", x: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, 22, R/2, R/2, R/2).
     """
-    flip = torch.as_tensor(FLIP_PERMUTATION, device=x.device)
-    acc = None
-    for mirror in (False, True):
-        xm = torch.flip(x, dims=[-3]) if mirror else x
-        views = torch.cat([_turn(xm, k) for k in range(4)])
-        out = model(views)[-1].float()
-        out = out.reshape(4, x.shape[0], *out.shape[1:])
-        for k in range(4):
-            o = _turn(out[k], 4 - k)
-            if mirror:
-                o = torch.flip(o, dims=[-3])[:, flip]
-            acc = o if acc is None else acc + o
-    return acc / 8.0
+    return tta_combine(*(model(tta_views(x, m))[-1].float() for m in (False, True)))
