@@ -1,44 +1,69 @@
 #!/usr/bin/env bash
-# Build the release dataset (configs/data/cpu_real.yaml: anny bodies plus the real rigged
-# characters of ../shared at 40 % of the samples) and retrain the three shipped networks from
-# scratch, then export them into autorig/weights/. Every step resumes after a kill: re-run the
-# script (the build skips finished shards, the trainers continue from last.pt).
-# The weights shipped before it came from configs/data/cpu.yaml: DATA_CONFIG=configs/data/cpu.yaml.
+# The recipe of the shipped weights, in two stages; every step resumes after a kill (re-run the
+# script: the builds skip finished shards, the trainers continue from last.pt).
 #
-#   bash scripts/train_release.sh [DATA_DIR] [RUNS_DIR]
+#   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
+#      release; its weights are that stage's export);
+#   2. fine-tune: configs/data/cpu_real.yaml (anny + the rigged game characters of ../shared at
+#      40 % of the samples, rest-like and frame-0 poses, game-asset augmentation), each network
+#      starting from stage 1 (train.init_from), then the decoder tuned on the validation split
+#      (the stage-1 network is a candidate too) and the export into autorig/weights/.
+#
+#   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   DATA_CONFIG  the data config (default configs/data/cpu_real.yaml)
-#   LIMIT        characters of the data config to build (default: all)
-#   JN_EPOCHS    JointNet epochs;  SK_EPOCHS SkinNet epochs;  RN_EPOCHS RotNet epochs
+#   STAGES       which stages to run (default "base finetune"); BASE_WEIGHTS=DIR with STAGES=finetune
+#                starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the release before)
+#   LIMIT        characters of each data config to build (default: all)
 #   THREADS      torch threads per trainer
 set -euo pipefail
 cd "$(dirname "$0")/.."
-DATA=${1:-datasets/cpu_real}
-DATA_CONFIG=${DATA_CONFIG:-configs/data/cpu_real.yaml}
+ROOT=${1:-datasets}
 RUNS=${2:-runs/release}
 THREADS=${THREADS:-1}
+STAGES=${STAGES:-base finetune}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
-
-python scripts/build_dataset.py --config "$DATA_CONFIG" --out "$DATA" "${LIMIT_ARG[@]}"
-
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
 
-# RotNet is cheap; JointNet and SkinNet share the two cores.
-python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$RUNS/rotnet") \
-  data.root="$DATA" out_dir="$RUNS/rotnet" threads="$THREADS" train.epochs="${RN_EPOCHS:-400}" augment.noise_std=0.04
-python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$RUNS/jointnet") \
-  data.root="$DATA" out_dir="$RUNS/jointnet" threads="$THREADS" train.epochs="${JN_EPOCHS:-3}" \
-  train.val_every_steps=1000 train.val_max_batches=40 &
-jn=$!
-python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$RUNS/skinnet") \
-  data.root="$DATA" out_dir="$RUNS/skinnet" threads="$THREADS" train.epochs="${SK_EPOCHS:-2}" train.val_every_steps=400
-wait "$jn"
+if [[ " $STAGES " == *" base "* ]]; then
+  DATA="$ROOT/cpu"
+  python scripts/build_dataset.py --config configs/data/cpu.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$RUNS/base/rotnet") \
+    data.root="$DATA" out_dir="$RUNS/base/rotnet" threads="$THREADS" train.epochs=400 augment.noise_std=0.04
+  # JointNet and SkinNet share the two cores.
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$RUNS/base/jointnet") \
+    data.root="$DATA" out_dir="$RUNS/base/jointnet" threads="$THREADS" train.epochs=3 \
+    train.val_every_steps=1000 train.val_max_batches=40 &
+  jn=$!
+  python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$RUNS/base/skinnet") \
+    data.root="$DATA" out_dir="$RUNS/base/skinnet" threads="$THREADS" train.epochs=2 train.val_every_steps=400
+  wait "$jn"
+  python scripts/tune_decoder.py --checkpoint "$RUNS/base/jointnet/best.pt" "$RUNS/base/jointnet/last.pt" \
+    --data "$DATA" --samples 64 --out "$RUNS/base/jointnet/tuned.pt"
+  python scripts/export_weights.py --jointnet "$RUNS/base/jointnet/tuned.pt" --rotnet "$RUNS/base/rotnet/best.pt" \
+    --skinnet "$RUNS/base/skinnet/best.pt" --out "$RUNS/base/export"
+fi
 
-# the decoder's few weights are chosen on the validation split (never the test split), on the mean
-# of the anny and real characters' MPJPE (--samples poses of each kind)
-python scripts/tune_decoder.py --checkpoint "$RUNS/jointnet/best.pt" "$RUNS/jointnet/last.pt" --data "$DATA" --samples 64 \
-  --out "$RUNS/jointnet/tuned.pt"
-python scripts/export_weights.py --jointnet "$RUNS/jointnet/tuned.pt" --rotnet "$RUNS/rotnet/best.pt" \
-  --skinnet "$RUNS/skinnet/best.pt" --out autorig/weights
+if [[ " $STAGES " == *" finetune "* ]]; then
+  BASE=${BASE_WEIGHTS:-$RUNS/base/export}
+  DATA="$ROOT/cpu_real"
+  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$RUNS/ft/jointnet") \
+    data.root="$DATA" out_dir="$RUNS/ft/jointnet" threads="$THREADS" train.epochs=2 train.lr=1.0e-3 \
+    train.init_from="$BASE/jointnet.pt" train.val_every_steps=500 train.val_max_batches=40 &
+  jn=$!
+  python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$RUNS/ft/skinnet") \
+    data.root="$DATA" out_dir="$RUNS/ft/skinnet" threads="$THREADS" train.epochs=1 train.lr=1.5e-3 \
+    train.init_from="$BASE/skinnet.pt" train.val_every_steps=500
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$RUNS/ft/rotnet") \
+    data.root="$DATA" out_dir="$RUNS/ft/rotnet" threads="$THREADS" train.epochs=100 \
+    train.init_from="$BASE/rotnet.pt" augment.noise_std=0.04
+  wait "$jn"
+  # the decoder's few weights (and the checkpoint: the base network is a candidate) are chosen on
+  # the validation split, never the test split, on the mean of the anny and real MPJPE
+  python scripts/tune_decoder.py --checkpoint "$RUNS/ft/jointnet/best.pt" "$RUNS/ft/jointnet/last.pt" \
+    "$BASE/jointnet.pt" --data "$DATA" --samples 32 --out "$RUNS/ft/jointnet/tuned.pt"
+  python scripts/export_weights.py --jointnet "$RUNS/ft/jointnet/tuned.pt" --rotnet "$RUNS/ft/rotnet/best.pt" \
+    --skinnet "$RUNS/ft/skinnet/best.pt" --out autorig/weights
+fi

@@ -1,14 +1,14 @@
-"""The shipped weights rig a held-out generated character.
+"""The shipped weights rig held-out characters: an anny body everywhere, a real game
+character where ``../shared`` exists.
 
-The character is the first test-split anny body of ``configs/data/cpu.yaml`` (the data the
-weights trained on, so it is held out by the builder's character split), posed with 4 poses
-of the anatomical random sampler at the config's seed, from its test-split pose ids. Mocap is
-switched off (``HERMETIC_POSES``): the poses, and so the result, are the same on every machine,
-with or without ``../shared`` or Debian's BVH clips. Measured on exactly these poses (model
-card, "Accuracy by pose source"): per pose 0.108, 0.025, 0.041, 0.021, mean 0.049; the bound
-leaves a margin for other CPUs and libraries. Broken or untrained weights land far above it
-(random initialisation scores about 0.3 character heights; the previous release, with
-per-heatmap argmax, about 0.11 on the test split).
+The anny body is the first test-split anny body of ``configs/data/cpu.yaml`` (anny_00006; it
+is in the test split of ``configs/data/cpu_real.yaml`` too, the data the weights were
+fine-tuned on), posed with 4 poses of the anatomical random sampler at the config's seed,
+from its test-split pose ids. Mocap is switched off (``HERMETIC_POSES``): the poses, and so
+the result, are the same on every machine, with or without ``../shared`` or Debian's BVH
+clips. Measured on exactly these poses with the shipped weights (model card): per pose
+0.029, 0.031, 0.051, 0.030, mean 0.035 (the previous release: 0.049). Broken or untrained
+weights land far above the bound (random initialisation scores about 0.3 heights).
 """
 from __future__ import annotations
 
@@ -17,8 +17,9 @@ import pytest
 
 from conftest import HERMETIC_POSES, REPO_ROOT
 
-#: Measured mean MPJPE of the shipped weights on these 4 poses (0.049, model card), with margin.
-MPJPE_BOUND = 0.07
+#: Measured mean MPJPE of the shipped weights on these 4 poses (0.035, model card), with margin;
+#: the previous release (0.049) fails it.
+MPJPE_BOUND = 0.045
 
 
 @pytest.fixture(scope="module")
@@ -54,4 +55,43 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
         np.testing.assert_allclose(res.weights.sum(1), 1.0, atol=1e-5)
         err = np.linalg.norm(res.posed_joints - a["joints"][p], axis=-1).mean() / float(a["norm_scale"][p])
         errs.append(err)
+    print("anny test character per-pose MPJPE:", [round(float(e), 4) for e in errs])
     assert float(np.mean(errs)) < MPJPE_BOUND, errs
+
+
+#: Measured mean MPJPE of the shipped weights on the real character's 4 poses below (per pose
+#: 0.059, 0.039, 0.026, 0.033, mean 0.039; model card), with margin.
+REAL_MPJPE_BOUND = 0.055
+
+
+@pytest.fixture(scope="module")
+def held_out_real_character(shared_data):
+    """A Mixamo-rigged game character of the real-character test split of
+    ``configs/data/cpu_real.yaml`` (``real_characters.yaml``), built as the release data
+    builds it (augmentation included), in 2 random-sampler and 2 rest-like poses: the
+    pose kinds need no BVH, so Debian's clips being installed or not changes nothing."""
+    import dataclasses
+
+    from autorig.data.build import build_character, load_config, plan_characters
+
+    cfg = load_config(REPO_ROOT / "configs" / "data" / "cpu_real.yaml",
+                      ["poses.bvh_roots=[]", "poses.mix={random: 0.5, rest: 0.5}"])
+    task = next(t for t in plan_characters(cfg) if t.id == "rig_mixamo_named__AnimatedHuman")
+    assert task.split == "test"
+    arrays, _ = build_character(dataclasses.replace(task, poses=4), cfg)
+    return task, arrays
+
+
+def test_shipped_weights_rig_a_held_out_real_character(held_out_real_character):
+    from autorig.pipeline import Pipeline
+
+    task, a = held_out_real_character
+    pipe = Pipeline(weights=None)
+    keep = ~a["joint_placed"]
+    errs = []
+    for p in range(a["verts"].shape[0]):
+        res = pipe.run((a["verts"][p].astype(np.float64), a["faces"]), up_axis="Y")
+        err = np.linalg.norm(res.posed_joints - a["joints"][p], axis=-1)[keep].mean() / float(a["norm_scale"][p])
+        errs.append(err)
+    print("real test character per-pose MPJPE:", [round(float(e), 4) for e in errs], list(a["clips"]))
+    assert float(np.mean(errs)) < REAL_MPJPE_BOUND, errs
