@@ -2,7 +2,7 @@
 """Copy trained checkpoints into a weights folder, keeping only what inference needs.
 
     python scripts/export_weights.py --jointnet runs/jointnet/best.pt --rotnet runs/rotnet/best.pt \
-        --skinnet runs/skinnet/best.pt --out autorig/weights
+        --skinnet runs/skinnet/best.pt [--facingnet runs/facingnet/best.pt] --out autorig/weights
 
 The optimiser, scheduler and RNG states are dropped (they triple the size and only serve
 --resume); the model weights, config, git revision, data manifest hash, step and
@@ -24,13 +24,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     for net in ("jointnet", "rotnet", "skinnet"):
         ap.add_argument(f"--{net}", required=True, help=f"{net} checkpoint (best.pt or last.pt)")
+    ap.add_argument("--facingnet", help="optional FacingNet checkpoint (the joint decoder's facing)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args(argv)
     from autorig.errors import AutorigError
     from autorig.train.checkpoint import load_checkpoint, save_checkpoint
 
     try:
-        for net in ("jointnet", "rotnet", "skinnet"):
+        for net in ("jointnet", "rotnet", "skinnet", "facingnet"):
+            if getattr(args, net) is None:
+                continue
             state = load_checkpoint(getattr(args, net))
             if state.get("net") != net:
                 raise AutorigError(f"{getattr(args, net)} is a {state.get('net')!r} checkpoint, not {net}")

@@ -2,7 +2,7 @@
 """Write JointNet's own predictions for every pose of a split, for RotNet and SkinNet training.
 
     python scripts/predict_joints.py --checkpoint runs/jointnet/tuned.pt --data datasets/cpu_real \
-        --split train --out runs/jointnet/pred_train.npz [--tta] [--threads 1]
+        --split train --out runs/jointnet/pred_train.npz [--facing runs/facingnet/best.pt] [--tta] [--threads 1]
 
 The output is an ``.npz`` of ``{character_id: (P, 22, 3) float32}`` in the shards' own
 (normalised network) frame, which is what ``configs/rotnet.yaml``'s
@@ -40,6 +40,9 @@ def main(argv=None) -> int:
     ap.add_argument("--tta", action="store_true",
                     help="force 8-view averaging on (default: as the checkpoint's decoder says)")
     ap.add_argument("--no-tta", action="store_true", help="force 8-view averaging off (about 3x faster)")
+    ap.add_argument("--facing", default=None,
+                    help="a FacingNet checkpoint: its facing names the sides (as the pipeline does when the "
+                         "weights folder holds facingnet.pt)")
     ap.add_argument("--limit", type=int, default=None, help="only the first N shards (smoke runs)")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
@@ -70,6 +73,12 @@ def main(argv=None) -> int:
     model = load_model(state)
     model.eval()
     decode = dict(model.decode)
+    facing_net = None
+    if args.facing:
+        from autorig.models import load_facingnet
+        from autorig.models.facingnet import predict_facing
+
+        facing_net = load_facingnet(args.facing)
     tta = bool(decode.get("tta")) if not (args.tta or args.no_tta) else bool(args.tta)
     R = int(model.hparams["resolution"])
     out = Path(args.out)
@@ -92,8 +101,9 @@ def main(argv=None) -> int:
             x = torch.from_numpy(b["input"])[None]
             with torch.inference_mode():
                 logits = tta_logits(model, x) if tta else model(x)[-1]
+                facing = None if facing_net is None else predict_facing(facing_net, x)
             j = decode_joints(logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
-                              np.array([float(b["voxel_size"])]), R, decode)[0]
+                              np.array([float(b["voxel_size"])]), R, decode, facing=facing)[0]
             pred[i] = j
             errs.append(float(np.linalg.norm(j - b["joints"], axis=-1).mean() / float(b["height"])))
         buf = io.BytesIO()

@@ -2,7 +2,8 @@
 """Choose JointNet's heatmap decoder on the validation split and store it in the checkpoint.
 
     python scripts/tune_decoder.py --checkpoint runs/jointnet/best.pt runs/jointnet/last.pt \
-        --data datasets/cpu --out runs/jointnet/tuned.pt [--samples 64] [--split val]
+        --data datasets/cpu --out runs/jointnet/tuned.pt [--samples 64] [--split val] \
+        [--facing runs/facingnet/best.pt]
 
 Runs the network once per validation pose (plain, and averaged over the 8 grid
 symmetries: ``decode.tta``), then scores every decoder setting in a small grid
@@ -12,7 +13,9 @@ prints MPJPE (units of character height) per setting, and writes a copy of the b
 checkpoint whose ``config.decode`` is the best setting (the trainer's own best.pt was
 chosen with the untuned decoder, so its last.pt can be the better network). Only the
 decoder's few numbers are chosen here; the network is untouched, and the test split is
-never read.
+never read. With ``--facing``, FacingNet's facing (autorig/models/facingnet.py) is
+computed once per pose too and its weight ``w_facenet`` joins the grid; the pipeline uses
+it when the weights folder holds that ``facingnet.pt``.
 
 Anny bodies and real characters are scored apart (``--samples`` poses of each kind, spread
 evenly over its poses) and a setting is chosen on the mean of the kinds' means, so the
@@ -31,6 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 GRID = {"w_len": (1.0, 3.0, 10.0), "w_face": (0.0, 3.0, 10.0, 30.0), "w_overlap": (5.0,), "k": (4,)}
+#: extra grid axis with --facing (weights of FacingNet's unit facing vs the knee/toe cue)
+FACING_GRID = (0.0, 1.0, 3.0, 10.0, 100.0)
 
 
 def main(argv=None) -> int:
@@ -43,6 +48,7 @@ def main(argv=None) -> int:
                     help="poses per source kind (anny, real), spread evenly over that kind's poses")
     ap.add_argument("--out", required=True, help="where the tuned checkpoint is written")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--facing", default=None, help="a FacingNet checkpoint whose facing the decoder may use")
     args = ap.parse_args(argv)
 
     import torch
@@ -55,6 +61,13 @@ def main(argv=None) -> int:
     from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards
 
     torch.set_num_threads(args.threads)
+    facing_net = None
+    if args.facing:
+        from autorig.models import load_facingnet
+        from autorig.models.facingnet import predict_facing
+
+        facing_net = load_facingnet(args.facing)
+    grid = dict(GRID, **({"w_facenet": FACING_GRID} if facing_net is not None else {}))
 
     def tune(path: str):
         """Best (val MPJPE, decode config, checkpoint state) for one checkpoint."""
@@ -84,15 +97,17 @@ def main(argv=None) -> int:
             x = torch.from_numpy(b["input"])[None]
             with torch.inference_mode():
                 logits = {False: model(x)[-1], True: tta_logits(model, x)}
-            cache.append((logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
+                facing = None if facing_net is None else predict_facing(facing_net, x)
+            cache.append((logits, facing, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
                           np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"]),
                           b["joint_mask"].astype(bool), KIND_NAMES[int(b["kind"])]))
 
         def mpjpe(cfg: dict) -> tuple[float, dict[str, float]]:
             """(mean of the kinds' means, {kind: mean MPJPE}) over the cached poses."""
             by_kind: dict[str, list[float]] = {}
-            for lg, sdf, org, vs, gt, h, keep, kind in cache:
-                e = np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg)[0] - gt, axis=-1)
+            for lg, facing, sdf, org, vs, gt, h, keep, kind in cache:
+                e = np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg, facing=facing)[0] - gt,
+                                   axis=-1)
                 by_kind.setdefault(kind, []).append(float(e[keep].mean() / h))
             means = {k: float(np.mean(v)) for k, v in sorted(by_kind.items())}
             return float(np.mean(list(means.values()))), means
@@ -103,13 +118,13 @@ def main(argv=None) -> int:
         for tta in (False, True):
             if not sym:   # argmax cannot name a symmetric net's sides
                 settings.append({**base, "method": "argmax", "tta": tta})
-            for values in itertools.product(*GRID.values()):
-                settings.append({**base, "method": "skeleton", "tta": tta, **dict(zip(GRID, values))})
+            for values in itertools.product(*grid.values()):
+                settings.append({**base, "method": "skeleton", "tta": tta, **dict(zip(grid, values))})
         results = []
         for cfg in settings:
             m, means = mpjpe(cfg)
             results.append((m, cfg, means))
-            shown = {k: cfg[k] for k in ("method", "tta", *GRID) if cfg["method"] == "skeleton" or k in ("method", "tta")}
+            shown = {k: cfg[k] for k in ("method", "tta", *grid) if cfg["method"] == "skeleton" or k in ("method", "tta")}
             per = "  ".join(f"{k} {v:.4f}" for k, v in means.items())
             print(f"{path}: {m:.4f} ({per})  {shown}", flush=True)
         m, cfg, means = min(results, key=lambda r: r[0])

@@ -1,4 +1,4 @@
-"""The three training scripts end to end: 2-process torchrun (gloo, CPU), --resume exactness, load_model.
+"""The training scripts end to end: 2-process torchrun (gloo, CPU), --resume exactness, load_model.
 
 They run on small synthetic shards (tests/_synthetic_shards.py, the DESIGN.md format) with shrunken
 models, so the trainers' mechanics are tested in seconds; learning itself is tested per network in
@@ -26,6 +26,7 @@ SMALL = {
     "rotnet": ["model.hidden=32", "model.layers=2", "train.batch_size=4"],
     "skinnet": ["model.channels=8", "model.layers=1", "model.global_channels=8", "model.head=[16]",
                 "train.batch_size=4"],
+    "facingnet": ["model.resolution=32", "model.width=2", "model.hidden=8", "train.batch_size=4"],
 }
 
 
@@ -56,7 +57,7 @@ def _steps(out: Path) -> dict[int, float]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("net", ["jointnet", "rotnet", "skinnet"])
+@pytest.mark.parametrize("net", ["jointnet", "rotnet", "skinnet", "facingnet"])
 def test_torchrun_two_processes_writes_checkpoints(net, synth_root, tmp_path):
     out = tmp_path / "run"
     r = _run(net, synth_root, out, ["train.epochs=2"], nproc=2)
@@ -66,8 +67,8 @@ def test_torchrun_two_processes_writes_checkpoints(net, synth_root, tmp_path):
         assert st["net"] == net
     st = torch.load(out / "last.pt", weights_only=True)
     # 12 samples / 2 ranks = 6 per rank: 2 batches of 4 per epoch (RotNet drops the last partial
-    # batch, as BatchNorm needs more than one sample: 1 per epoch)
-    assert st["epoch"] == 2 and st["step"] == (2 if net == "rotnet" else 4)
+    # batch, as BatchNorm needs more than one sample: 1 per epoch; so does FacingNet)
+    assert st["epoch"] == 2 and st["step"] == (2 if net in ("rotnet", "facingnet") else 4)
     assert st["data_manifest_hash"].startswith("synthetic")
     with open(out / "metrics.csv", newline="") as f:
         rows = list(csv.DictReader(f))
@@ -79,7 +80,7 @@ def test_torchrun_two_processes_writes_checkpoints(net, synth_root, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("net", ["jointnet", "rotnet", "skinnet"])
+@pytest.mark.parametrize("net", ["jointnet", "rotnet", "skinnet", "facingnet"])
 def test_resume_continues_exactly(net, synth_root, tmp_path):
     """2 steps, stop (mid-epoch), --resume to step 5 (crossing an epoch boundary), against an
     uninterrupted 5-step run: the losses of steps 3-5 must agree to 1e-6."""

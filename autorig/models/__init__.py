@@ -1,4 +1,4 @@
-"""The three networks and checkpoint loading.
+"""The networks and checkpoint loading.
 
 ``load_model(path_or_state)`` reads an autorig checkpoint with
 ``torch.load(weights_only=True)``, rebuilds the network named in it from the saved
@@ -6,7 +6,9 @@ config's ``model`` section, loads the weights and returns it in **eval mode**
 (BatchNorm running statistics, no dropout). A JointNet also gets ``decode``: the
 saved config's ``decode`` section (how its heatmaps are read; see
 :func:`autorig.models.joint_decode.decode_joints`). ``load_jointnet`` / ``load_rotnet`` /
-``load_skinnet`` do the same and check the checkpoint holds that network.
+``load_skinnet`` / ``load_facingnet`` do the same and check the checkpoint holds that
+network. FacingNet (:mod:`autorig.models.facingnet`) is the optional fourth: the facing
+the skeleton decoder names left and right by.
 """
 from __future__ import annotations
 
@@ -15,7 +17,7 @@ from typing import Any
 
 import torch
 
-NETS = ("jointnet", "rotnet", "skinnet")
+NETS = ("jointnet", "rotnet", "skinnet", "facingnet")
 
 
 def build_model(net: str, cfg_model: dict) -> torch.nn.Module:
@@ -31,6 +33,10 @@ def build_model(net: str, cfg_model: dict) -> torch.nn.Module:
         from .skinnet import build_skinnet
 
         return build_skinnet(cfg_model)
+    if net == "facingnet":
+        from .facingnet import build_facingnet
+
+        return build_facingnet(cfg_model)
     raise ValueError(f"unknown network {net!r} (expected one of {NETS})")
 
 
@@ -72,3 +78,7 @@ def load_rotnet(path_or_state, map_location="cpu"):
 
 def load_skinnet(path_or_state, map_location="cpu"):
     return load_model(path_or_state, "skinnet", map_location)
+
+
+def load_facingnet(path_or_state, map_location="cpu"):
+    return load_model(path_or_state, "facingnet", map_location)

@@ -18,7 +18,8 @@ choice over the kinematic tree):
 - limbs are chosen as unlabelled pairs from the pooled peaks of a left heatmap and its
   right mirror, and the two limbs of a pair may not claim the same peaks;
 - only then is one limb of each pair called left: by the heatmaps' own labels plus the
-  facing given by the knees and toes (:func:`_facing_cue`).
+  facing given by the knees and toes (:func:`_facing_cue`) and, when there is one,
+  FacingNet's facing of the whole shape (:mod:`autorig.models.facingnet`).
 
 (A term for bones leaving the mesh, from the SDF along each segment, was tried and
 made validation MPJPE worse: 0.065 vs 0.063 with the first release's network.)
@@ -61,6 +62,7 @@ class DecodeParams:
     w_len: float = 1.0
     w_overlap: float = 5.0
     w_face: float = 10.0
+    w_facenet: float = 0.0           # weight of FacingNet's facing (0: knees and toes only)
     overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
     limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
     std_floor: float = 0.12
@@ -254,7 +256,7 @@ def _facing_cue(legs: np.ndarray, up: np.ndarray) -> np.ndarray:
 
 
 def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_size: float,
-                      resolution: int, prm: DecodeParams) -> np.ndarray:
+                      resolution: int, prm: DecodeParams, facing: np.ndarray | None = None) -> np.ndarray:
     """Heatmaps of one mesh -> one skeleton (heatmap index coordinates).
 
     Limbs are found as unlabelled pairs first: a left heatmap and its right mirror
@@ -267,6 +269,7 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         mask: (r, r, r) bool occupied heatmap voxels, or None.
         origin (3,), voxel_size: the input grid's GridSpec.
         resolution: input-grid resolution R.
+        facing: (3,) FacingNet's forward direction in the network frame, or None.
     Returns:
         (22, 3) float heatmap indices (sub-voxel refined).
     """
@@ -314,11 +317,20 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         pairs[part] = dict(left=left, right=right, A=pool[rows, combos[a]], B=pool[rows, combos[b]],
                            pa=pos[a], pb=pos[b], net=as_left - as_right)
     cue = _facing_cue(np.stack([pairs["Leg"]["pa"], pairs["Leg"]["pb"]]), up) / max(torso, 1e-9)
-    for part, lateral_at in (("Arm", 1), ("Leg", 0)):
+    net_face = np.zeros(3)
+    if facing is not None and prm.w_facenet:
+        f = np.asarray(facing, dtype=np.float64).reshape(3)
+        f = f - np.dot(f, up) * up
+        net_face = prm.w_facenet * f / max(np.linalg.norm(f), 1e-9)
+    # The side of a chain is read at its second joint: the upper arm for arms, the knee
+    # for legs. The hip joints sit ~0.1 of height apart and the heatmaps place them
+    # least well, so reading legs at the hips named them wrong in 19% of anny validation
+    # poses (arms at the upper arm: 1%); at the knees, MPJPE 0.039 -> 0.030.
+    for part, lateral_at in (("Arm", 1), ("Leg", 1)):
         p = pairs[part]
         lateral = p["pa"][lateral_at] - p["pb"][lateral_at]      # from B to A
         forward_if_a_left = np.cross(lateral / max(np.linalg.norm(lateral), 1e-9), up)
-        vote = p["net"] + prm.w_face * float(np.dot(forward_if_a_left, cue))
+        vote = p["net"] + float(np.dot(forward_if_a_left, prm.w_face * cue + net_face))
         lo, ro = (p["A"], p["B"]) if vote >= 0 else (p["B"], p["A"])
         out[list(p["left"])] = lo
         out[list(p["right"])] = ro
@@ -333,7 +345,8 @@ def decode_params(cfg: dict | None) -> DecodeParams:
     return DecodeParams.from_dict({**cfg, **prior})
 
 
-def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | None = None) -> np.ndarray:
+def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | None = None,
+                  facing=None) -> np.ndarray:
     """JointNet's last-stack logits -> joints in the network frame, by the method the
     network was trained for (``cfg['method']``): ``argmax`` (independent per heatmap,
     :func:`autorig.models.jointnet.decode_heatmaps`) or ``skeleton`` (:func:`structured_decode`).
@@ -341,6 +354,8 @@ def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | 
     Args:
         logits: (B, 22, r, r, r) tensor; sdf: (B, R, R, R) tensor (world units);
         origin: (B, 3) array; voxel_size: (B,) array (input grid).
+        facing: (B, 3) FacingNet forward directions (:func:`autorig.models.facingnet.predict_facing`),
+            or None; used by the skeleton decoder when ``cfg['w_facenet']`` is set.
     Returns:
         (B, 22, 3) float64.
     """
@@ -361,7 +376,10 @@ def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | 
         prm = decode_params({k: v for k, v in cfg.items() if k not in ("method", "margin_voxels")})
         logp = F.logsigmoid(logits.float()).cpu().numpy()
         m = mask.cpu().numpy()
-        idx = np.stack([structured_decode(logp[b], m[b], origin[b], vs[b], resolution, prm)
+        fc = None if facing is None else np.asarray(facing.cpu() if hasattr(facing, "cpu") else facing,
+                                                     dtype=np.float64).reshape(-1, 3)
+        idx = np.stack([structured_decode(logp[b], m[b], origin[b], vs[b], resolution, prm,
+                                          None if fc is None else fc[b])
                         for b in range(len(logp))])
     else:
         raise ValueError(f"unknown decode method {method!r} (argmax | skeleton)")

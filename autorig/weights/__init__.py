@@ -11,6 +11,8 @@ from autorig.errors import InputError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent
 CHECKPOINTS = ("jointnet.pt", "rotnet.pt", "skinnet.pt")
+#: used when present: the facing the joint decoder names the sides by (autorig/models/facingnet.py)
+OPTIONAL_CHECKPOINTS = ("facingnet.pt",)
 
 
 def default_weights_dir() -> Path:
