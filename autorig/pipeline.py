@@ -965,6 +965,8 @@ def _load_models(weights, device):
 
 
 CHECKPOINT_NAMES = {"jointnet": "jointnet.pt", "rotnet": "rotnet.pt", "skinnet": "skinnet.pt"}
+#: loaded when the folder has it: FacingNet, whose facing the joint decoder names the sides by
+OPTIONAL_CHECKPOINT_NAMES = {"facingnet": "facingnet.pt"}
 
 
 class Models:
@@ -974,12 +976,13 @@ class Models:
     Build with :meth:`load` from a checkpoint folder, or directly from modules.
     """
 
-    def __init__(self, jointnet, rotnet, skinnet, device: str = "cpu", source: str = ""):
-        self.jointnet, self.rotnet, self.skinnet = jointnet, rotnet, skinnet
+    def __init__(self, jointnet, rotnet, skinnet, device: str = "cpu", source: str = "", facingnet=None):
+        self.jointnet, self.rotnet, self.skinnet, self.facingnet = jointnet, rotnet, skinnet, facingnet
         self.device = device
         self.source = source
-        for m in (jointnet, rotnet, skinnet):
-            m.eval()
+        for m in (jointnet, rotnet, skinnet, facingnet):
+            if m is not None:
+                m.eval()
 
     @property
     def resolution(self) -> int:
@@ -1002,7 +1005,8 @@ class Models:
         else:
             source = str(weights)
         if all(hasattr(weights, n) for n in CHECKPOINT_NAMES):  # already-built networks
-            return cls(weights.jointnet, weights.rotnet, weights.skinnet, device, source)
+            return cls(weights.jointnet, weights.rotnet, weights.skinnet, device, source,
+                       getattr(weights, "facingnet", None))
         if isinstance(weights, dict):
             states = weights
         else:
@@ -1013,15 +1017,16 @@ class Models:
             if missing:
                 raise InputError(f"--weights {folder}: missing {', '.join(missing)}")
             states = {k: folder / n for k, n in CHECKPOINT_NAMES.items()}
+            states.update({k: folder / n for k, n in OPTIONAL_CHECKPOINT_NAMES.items() if (folder / n).is_file()})
         nets = {}
-        for net in CHECKPOINT_NAMES:
+        for net in [*CHECKPOINT_NAMES, *(k for k in OPTIONAL_CHECKPOINT_NAMES if k in states)]:
             try:
                 nets[net] = load_model(states[net], net, map_location=device)
             except InputError:
                 raise
             except (OSError, RuntimeError, KeyError, ValueError, EOFError) as e:
                 raise InputError(f"cannot load the {net} checkpoint {states[net]}: {_short(e)}") from None
-        return cls(nets["jointnet"], nets["rotnet"], nets["skinnet"], device, source)
+        return cls(nets["jointnet"], nets["rotnet"], nets["skinnet"], device, source, nets.get("facingnet"))
 
     def predict_joints(self, sdf, pool=None) -> tuple[np.ndarray, np.ndarray]:
         """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,).
@@ -1046,9 +1051,25 @@ class Models:
             else:
                 logits = self.jointnet(x)[-1]
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
+            facing = self.predict_facing(vals, vs) if dec.get("w_facenet") else None
         pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
-                            dec)[0]
+                            dec, facing=facing)[0]
         return pos, conf.cpu().numpy()
+
+    def predict_facing(self, vals, vs: float):
+        """(1, R, R, R) SDF tensor -> (1, 3) FacingNet forward direction, or None without a FacingNet."""
+        if self.facingnet is None:
+            return None
+        import torch
+
+        from autorig.models.facingnet import predict_facing
+        from autorig.models.jointnet import sdf_to_input
+
+        hp = self.facingnet.hparams
+        if int(hp["resolution"]) != int(vals.shape[-1]):
+            raise InputError(f"the SDF grid is {vals.shape[-1]}^3 but this FacingNet was trained at {hp['resolution']}^3")
+        x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
+        return predict_facing(self.facingnet, x)
 
     def predict_rotations(self, joints: np.ndarray, **_) -> np.ndarray:
         """Posed joints (22, 3) -> global rotations (22, 3, 3)."""
