@@ -29,6 +29,7 @@ the CLI returns (see :data:`EXIT_CODES`).
 from __future__ import annotations
 
 import os
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -494,9 +495,13 @@ class Pipeline:
         overlap: in :meth:`run`, compute on a second thread what does not wait for the
             networks (SkinNet's neighbour tables, the weight transfer's closest points,
             the mirrored half of JointNet's test-time views) while the main thread runs
-            the SDF and the networks. The results are bit-identical either way; it
-            shortens a rig where a second core is free, and is best off where every
-            core already has a rig of its own (``autorig rig --jobs`` as many as cores).
+            the SDF and the networks, and the geodesics' joint-independent half while
+            JointNet runs. The results are bit-identical either way. The helper's
+            Python-level work (the transfer's R-tree queries) holds the GIL and slows the
+            SDF about as much as it saves, so on the 2-core machine the warm total moved
+            between 0.9x and 1.17x of the sequential one from run to run; it is best off
+            where every core already has a rig of its own (``autorig rig --jobs`` as many
+            as cores).
     """
 
     def __init__(self, weights: str | Path | None = None, device: str = "cpu", max_vertices: int = 8000,
@@ -602,11 +607,14 @@ class Pipeline:
         b = bind_joints_from_pose(joints.positions, rots.global_rot, list(PARENTS))
         return BindSkeleton(np.asarray(b, dtype=np.float64), joints.positions.copy())
 
-    def features(self, prep: PreparedMesh, sdf: SDFStage, joints: Joints) -> BoneDistances:
-        """Stage 6: volumetric geodesic bone distances from the predicted joints."""
+    def features(self, prep: PreparedMesh, sdf: SDFStage, joints: Joints, readout=None) -> BoneDistances:
+        """Stage 6: volumetric geodesic bone distances from the predicted joints.
+
+        ``readout``: :func:`autorig.geometry.geodesic.volume_readout` of the working mesh
+        and SDF, when already computed (it does not depend on the joints)."""
         from autorig.geometry.geodesic import bone_distances
 
-        d = bone_distances(prep.work_verts, sdf.sdf, joints.positions)
+        d = bone_distances(prep.work_verts, sdf.sdf, joints.positions, readout=readout)
         return BoneDistances(np.asarray(d, dtype=np.float32))
 
     def skin(self, prep: PreparedMesh, feats: BoneDistances, joints: Joints, tables=None) -> Weights:
@@ -703,6 +711,13 @@ class Pipeline:
             _ = self.models
         pool = self._helper() if self.overlap and isinstance(self.models, Models) else None
         tables = transfer = None
+        if pool is not None and prep.decimated and "trimesh" not in sys.modules:
+            # The transfer's R-tree comes with trimesh, which the OBJ reader no longer imports.
+            # Importing it (~0.5 s, a fresh process only) on the helper would hold the GIL
+            # against the SDF and queue JointNet's mirrored views behind it; here it costs
+            # what it did inside the reader.
+            with _timed(t, "load"):
+                import trimesh  # noqa: F401
         if pool is not None:
             # Neither depends on the networks: the second thread does them during the SDF.
             tables = pool.submit(skinnet_tables, prep.work_verts, prep.work_faces,
@@ -711,6 +726,14 @@ class Pipeline:
                 transfer = pool.submit(transfer_geometry, prep.work_verts, prep.work_faces, prep.base_verts)
         with _timed(t, "sdf"):
             sdf = self.voxelise(prep)
+        readout = None
+        if pool is not None:
+            from autorig.geometry.geodesic import volume_readout
+
+            # The geodesics' joint-independent half, on the helper while JointNet runs (queued
+            # before JointNet's mirrored views: measured 0.12 -> 0.08 s off the geodesic
+            # stage for ~0.02 s more JointNet on the 8K reference).
+            readout = pool.submit(volume_readout, prep.work_verts, sdf.sdf)
         with _timed(t, "jointnet"):
             joints = self.joints(sdf, pool=pool)
         with _timed(t, "rotnet"):
@@ -718,7 +741,7 @@ class Pipeline:
         with _timed(t, "bind"):
             skel = self.bind(joints, rots)
         with _timed(t, "geodesic"):
-            feats = self.features(prep, sdf, joints)
+            feats = self.features(prep, sdf, joints, readout=readout.result() if readout is not None else None)
         with _timed(t, "skinnet"):
             weights = self.skin(prep, feats, joints, tables=tables.result() if tables is not None else None)
         if prep.decimated:

@@ -1,7 +1,9 @@
 #!/usr/bin/env python
-"""Benchmark the rigging pipeline: per-stage medians, batch throughput, peak RSS.
+"""Benchmark the rigging pipeline: per-stage medians, fresh-process cost, batch throughput, peak RSS.
 
-    python scripts/benchmark_pipeline.py [--sizes 8200] [--repeat 5] [--batch 6] [--jobs 2] [--weights DIR]
+    python scripts/benchmark_pipeline.py [--sizes 8200] [--repeat 5] [--fresh 5] [--fresh-sizes 8200,6000]
+                                         [--batch 24] [--jobs 2]
+                                         [--baseline-src DIR] [--weights DIR] [--json FILE]
 
 The input is made here, so the benchmark runs on a fresh machine: an anny body (the
 ``data`` extra; else the procedural humanoid of ``autorig demo``) in the walk pose,
@@ -10,21 +12,37 @@ decimated to each size and written as an OBJ the way exported game characters ar
 vertices is the reference size: just above ``--max-vertices`` 8000, so ``load``
 includes the decimation and the weights are transferred back.
 
-**In-process, per size** (a child process per size, so its peak RSS is its own): the
-same :class:`autorig.pipeline.Pipeline` networks run the file with ``overlap=False``
-(the baseline: every stage in sequence, as before the overlap) and ``overlap=True``
-(the default), alternating, after one warm-up run of each; the median of ``--repeat``
-runs per stage is reported, and the ratio baseline / new of the totals. Their rigs
-are checked to be identical. A plain ``trimesh.load`` of the same OBJ is shown for scale.
+**Baseline.** Every figure is measured for this code and for a baseline in the same
+run, alternating, so the machine's load moves both alike. ``--baseline-src DIR`` is a
+source tree of the code to compare with (e.g. ``git archive COMMIT autorig | tar -x -C
+DIR``): it is put first on ``PYTHONPATH`` for the baseline runs. Without it the
+baseline is this code with ``Pipeline(overlap=False)`` in-process, and the fresh-process
+and batch runs have no baseline.
 
-**Batch** (``--batch N`` meshes, poses and yaws varied): a shell loop of N ``autorig
-rig`` processes (the baseline: what rigging a folder took before batches), then
-``autorig rig FOLDER -o OUT --jobs J`` for J = 1 and ``--jobs``; throughput is meshes
-per wall-clock second, process and worker start-up included. Peak RSS is the largest
-process of each run (for ``--jobs`` > 1: the largest worker).
+**In-process, per size** (a child process per variant and size, so its peak RSS is its
+own): after one warm-up run, ``--repeat`` runs of the same file; the median per stage
+(report.json ``timings_s``) and of ``total`` (the whole ``Pipeline.run``). Variants:
+``prev`` (the baseline tree, its default pipeline), ``seq`` (this code, every stage in
+sequence: ``overlap=False``) and ``new`` (this code, ``overlap=True``, the default).
+Their rigs are checked to be identical. A plain ``trimesh.load`` is shown for scale.
 
-Timings on a shared machine move with its load, so the load average is printed at
-the start and the end; compare the ratios of one run, not figures across runs.
+**Fresh process** (``--fresh`` runs per variant and ``--fresh-sizes`` size,
+alternating): ``autorig rig OBJ -o OUT
+--format glb,json`` as a user runs it once; the wall clock of the whole process
+(interpreter start, imports, network load, rig, writing) and report.json's
+``timings_s.total`` (``Pipeline.run`` only: in a fresh process its ``load`` stage also
+pays the first imports of numpy's helpers and torch).
+
+**Batch** (``--batch`` meshes, poses and yaws varied; ``--jobs`` 1 and J): ``autorig
+rig FOLDER -o OUT --jobs J --format glb,json``. Two throughputs: *whole batch* = meshes
+/ wall clock of the command, worker start-up (spawn, imports, network load) and the
+first mesh's one-off imports included; *amortised* = the meshes after the first J /
+the time between the J-th and the last completion (report.json times), which is what
+a batch large enough to hide the start-up tends to. Peak RSS is the largest process of
+each run (for J > 1: the largest worker).
+
+Timings on a shared machine move with its load: the CPU, core count and load average
+are printed with every section; compare the ratios of one run, not figures across runs.
 """
 from __future__ import annotations
 
@@ -41,7 +59,8 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+# A baseline child imports autorig from its own tree (variant_env), not from this checkout.
+sys.path.insert(0, os.environ.get("AUTORIG_BENCH_SRC") or str(ROOT))
 
 
 def load_average() -> str:
@@ -129,16 +148,36 @@ def _models(weights: str | None):
 
 
 # ----------------------------------------------------------------------------------
+# Variants
+# ----------------------------------------------------------------------------------
+
+
+def variant_env(src: str | None) -> dict:
+    """Environment that imports autorig from ``src`` (a baseline tree) or from this checkout.
+
+    Commands run with the tree as working directory too (:func:`run_in`): ``python -m``
+    puts the working directory first on ``sys.path``, before ``PYTHONPATH``, and spawned
+    batch workers inherit the parent's ``sys.path``."""
+    first = str(Path(src).resolve()) if src else str(ROOT)
+    return dict(os.environ, PYTHONPATH=first + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                AUTORIG_BENCH_SRC=first)
+
+
+def tree_of(env: dict) -> str:
+    return env["AUTORIG_BENCH_SRC"]
+
+
+# ----------------------------------------------------------------------------------
 # In-process stages
 # ----------------------------------------------------------------------------------
 
 
-def child(n: int, weights: str | None, repeat: int) -> dict:
+def child(n: int, weights: str | None, repeat: int, overlap: bool, rig_out: str) -> dict:
     import resource
 
     import numpy as np
-    import trimesh
 
+    import autorig
     from autorig.pipeline import Pipeline
 
     v, f, desc = character()
@@ -146,32 +185,64 @@ def child(n: int, weights: str | None, repeat: int) -> dict:
         path = Path(td) / "character.obj"
         nv = write_game_obj(path, v, f, n)
         base = []
-        for _ in range(max(repeat, 1)):
-            t0 = time.perf_counter()
-            trimesh.load(str(path), process=False)
-            base.append(time.perf_counter() - t0)
+        try:
+            import trimesh
+
+            for _ in range(max(repeat, 1)):
+                t0 = time.perf_counter()
+                trimesh.load(str(path), process=False)
+                base.append(time.perf_counter() - t0)
+        except ImportError:
+            base = [float("nan")]
         models, mdesc = _models(weights)
-        pipes = {"baseline": Pipeline(weights=models, max_vertices=8000, overlap=False),
-                 "new": Pipeline(weights=models, max_vertices=8000, overlap=True)}
-        last = {k: p.run(path) for k, p in pipes.items()}  # warm-up: first-call allocations, lazy imports
-        runs: dict[str, list[dict]] = {k: [] for k in pipes}
-        for i in range(max(repeat, 1)):
-            order = list(pipes) if i % 2 == 0 else list(pipes)[::-1]  # alternate who goes first
-            for k in order:
-                last[k] = pipes[k].run(path)
-                runs[k].append(dict(last[k].timings))
-        same = all(np.array_equal(getattr(last["baseline"], a), getattr(last["new"], a))
-                   for a in ("posed_joints", "bind_joints", "weights", "unposed_verts"))
+        pipe = Pipeline(weights=models, max_vertices=8000, overlap=overlap)
+        last = pipe.run(path)  # warm-up: first-call allocations, lazy imports
+        runs = []
+        for _ in range(max(repeat, 1)):
+            last = pipe.run(path)
+            runs.append(dict(last.timings))
+        np.savez(rig_out, **{a: getattr(last, a) for a in ("posed_joints", "bind_joints", "weights",
+                                                          "unposed_verts")})
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    med = {k: {s: statistics.median(r.get(s, 0.0) for r in rs) for s in rs[0]} for k, rs in runs.items()}
-    return {"vertices": nv, "working_vertices": int(last["new"].stats.working_vertices), "character": desc,
-            "median": med, "totals": {k: [r["total"] for r in rs] for k, rs in runs.items()},
-            "identical_rigs": bool(same), "trimesh_load_s": statistics.median(base), "peak_rss_mb": rss_mb,
-            "models": mdesc, "grid": pipes["new"].resolution}
+    stages = list(runs[0])
+    return {"vertices": nv, "working_vertices": int(last.stats.working_vertices), "character": desc,
+            "median": {s: statistics.median(r.get(s, 0.0) for r in runs) for s in stages},
+            "totals": [r["total"] for r in runs], "trimesh_load_s": statistics.median(base),
+            "peak_rss_mb": rss_mb, "models": mdesc, "grid": pipe.resolution,
+            "autorig_from": str(Path(autorig.__file__).parent)}
+
+
+def in_process(sizes, args) -> list[dict]:
+    variants = ([("prev", args.baseline_src, True)] if args.baseline_src else []) + \
+        [("seq", None, False), ("new", None, True)]
+    rows = []
+    with tempfile.TemporaryDirectory() as td:
+        for n in sizes:
+            res = {}
+            for name, src, overlap in variants:
+                rig = str(Path(td) / f"{name}-{n}.npz")
+                cmd = [sys.executable, str(Path(__file__).resolve()), "--child", str(n), "--repeat", str(args.repeat), "--threads",
+                       str(args.threads), "--child-overlap", str(int(overlap)), "--child-out", rig] + \
+                    (["--weights", args.weights] if args.weights else [])
+                env = variant_env(src)
+                p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=tree_of(env))
+                if p.returncode != 0:
+                    raise RuntimeError(f"in-process {name} {n}: failed\n{p.stderr[-3000:]}")
+                res[name] = json.loads(p.stdout.strip().splitlines()[-1])
+                res[name]["rig"] = rig
+                if Path(res[name]["autorig_from"]).parent != Path(tree_of(env)):
+                    raise RuntimeError(f"in-process {name} imported autorig from {res[name]['autorig_from']}")
+            import numpy as np
+
+            ref = dict(np.load(res["new"]["rig"]))
+            same = {k: all(np.array_equal(ref[a], np.load(r["rig"])[a]) for a in ref)
+                    for k, r in res.items() if k != "new"}
+            rows.append({"size": n, "variants": res, "identical_to_new": same, "load_average": load_average()})
+    return rows
 
 
 # ----------------------------------------------------------------------------------
-# Batch
+# Fresh processes and batches
 # ----------------------------------------------------------------------------------
 
 
@@ -184,120 +255,199 @@ def _timed_rss(cmd: list[str], env: dict) -> tuple[float, float, int]:
             "rc = subprocess.call(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL); "
             "print(json.dumps([time.perf_counter() - t, "
             "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0, rc]))")
-    p = subprocess.run([sys.executable, "-c", code, *cmd], capture_output=True, text=True, env=env)
+    p = subprocess.run([sys.executable, "-c", code, *cmd], capture_output=True, text=True, env=env, cwd=tree_of(env))
     wall, rss, rc = json.loads(p.stdout.strip().splitlines()[-1])
     return wall, rss, rc
 
 
-def batch(n_meshes: int, jobs: int, weights: str | None, size: int) -> list[dict]:
-    env = dict(os.environ, PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    rig = [sys.executable, "-m", "autorig", "rig"]
-    extra = ["--format", "glb,json"] + (["--weights", weights] if weights else [])
+RIG = [sys.executable, "-m", "autorig", "rig"]
+
+
+def _variants(args) -> list[tuple[str, str | None]]:
+    return ([("prev", args.baseline_src)] if args.baseline_src else []) + [("new", None)]
+
+
+def check_trees(args) -> None:
+    """Each variant's ``python -m autorig`` must import its own tree: checked, not assumed."""
+    for name, src in _variants(args):
+        env = variant_env(src)
+        code = "import autorig, pathlib; print(pathlib.Path(autorig.__file__).resolve().parent.parent)"
+        got = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                             cwd=tree_of(env)).stdout.strip()
+        if Path(got) != Path(tree_of(env)):
+            raise RuntimeError(f"variant {name} imports autorig from {got}, not {tree_of(env)}")
+
+
+def fresh(args, td: Path, size: int) -> dict:
+    v, f, _ = character()
+    obj = td / f"fresh-{size}" / "character.obj"
+    obj.parent.mkdir(parents=True)
+    nv = write_game_obj(obj, v, f, size)
+    extra = ["--format", "glb,json"] + (["--weights", args.weights] if args.weights else [])
+    out: dict[str, list[dict]] = {name: [] for name, _ in _variants(args)}
+    for i in range(max(args.fresh, 1)):
+        order = _variants(args) if i % 2 == 0 else _variants(args)[::-1]
+        for name, src in order:
+            o = obj.parent / f"{name}-{i}"
+            w, rss, rc = _timed_rss(RIG + [str(obj), "-o", str(o)] + extra, variant_env(src))
+            if rc != 0:
+                raise RuntimeError(f"fresh autorig rig ({name}) failed (exit {rc})")
+            t = json.loads((o / "report.json").read_text())["timings_s"]
+            out[name].append({"wall_s": w, "peak_rss_mb": rss, **t})
+    return {"vertices": nv, "load_average": load_average(),
+            "variants": {k: {"median": {s: statistics.median(r.get(s, 0.0) for r in rs) for s in rs[0]}, "runs": rs}
+                         for k, rs in out.items()}}
+
+
+def make_batch(n_meshes: int, size: int, folder: Path) -> None:
     poses = ["walk", "wave", "crouch", "tpose"]
+    folder.mkdir(parents=True)
+    for i in range(n_meshes):
+        v, f, _ = character(poses[i % len(poses)], yaw=37.0 * i, seed=i // len(poses))
+        write_game_obj(folder / f"character_{i:02d}.obj", v, f, size)
+    # write_game_obj names the same character.mtl beside every mesh: one is enough.
+
+
+def batch(args, td: Path) -> list[dict]:
+    src = td / "batch-in"
+    make_batch(args.batch, args.batch_size, src)
+    extra = ["--format", "glb,json"] + (["--weights", args.weights] if args.weights else [])
     rows = []
-    with tempfile.TemporaryDirectory() as td:
-        src = Path(td) / "in"
-        src.mkdir()
-        for i in range(n_meshes):
-            v, f, _ = character(poses[i % len(poses)], yaw=37.0 * i, seed=i // len(poses))
-            d = Path(td) / f"m{i}"
-            d.mkdir()
-            write_game_obj(d / "character.obj", v, f, size)
-            shutil.move(d / "character.obj", src / f"character_{i:02d}.obj")
-        shutil.move(Path(td) / "m0" / "character.mtl", src / "character.mtl")
-        files = sorted(src.glob("*.obj"))
-        # Baseline: one process per mesh, as a shell loop over the folder runs them.
-        wall, rss, reports = 0.0, 0.0, []
-        for f in files:
-            out = Path(td) / "loop" / f.stem
-            w, r, rc = _timed_rss(rig + [str(f), "-o", str(out)] + extra, env)
-            wall, rss = wall + w, max(rss, r)
+    for j in sorted({1, args.jobs}):
+        for name, tree in _variants(args):
+            out = td / f"batch-{name}-j{j}"
+            t_start = time.time()
+            w, rss, rc = _timed_rss(RIG + [str(src), "-o", str(out), "--jobs", str(j)] + extra, variant_env(tree))
             if rc != 0:
-                raise RuntimeError(f"autorig rig {f.name} failed (exit {rc})")
-            reports.append({"process_s": w, **json.loads((out / "report.json").read_text())["timings_s"]})
-        rows.append({"run": f"{n_meshes} x autorig rig (baseline)", "wall_s": wall, "peak_rss_mb": rss,
-                     "fresh_process": reports})
-        for j in sorted({1, jobs}):
-            out = Path(td) / f"out-j{j}"
-            w, r, rc = _timed_rss(rig + [str(src), "-o", str(out), "--jobs", str(j)] + extra, env)
-            if rc != 0:
-                raise RuntimeError(f"autorig rig --jobs {j} failed (exit {rc})")
-            rows.append({"run": f"autorig rig FOLDER --jobs {j}", "wall_s": w, "peak_rss_mb": r})
-    for r in rows:
-        r["meshes_per_s"] = n_meshes / r["wall_s"]
+                raise RuntimeError(f"autorig rig FOLDER --jobs {j} ({name}) failed (exit {rc})")
+            done = sorted((p.stat().st_mtime - t_start) for p in out.glob("*/report.json"))
+            if len(done) != args.batch:
+                raise RuntimeError(f"--jobs {j} ({name}): {len(done)} of {args.batch} meshes rigged")
+            steady = (len(done) - j) / (done[-1] - done[j - 1]) if len(done) > j and done[-1] > done[j - 1] \
+                else float("nan")
+            rows.append({"variant": name, "jobs": j, "wall_s": w, "whole_batch_mesh_per_s": args.batch / w,
+                         "amortised_mesh_per_s": steady, "first_done_s": done[j - 1], "peak_rss_mb": rss,
+                         "load_average": load_average()})
     return rows
 
 
 # ----------------------------------------------------------------------------------
 
 
+def _ratio(a: float, b: float) -> str:
+    return f"{a / b:.2f}x" if b else "-"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="8200", help="vertex counts of the in-process runs (default: 8200)")
     ap.add_argument("--weights", default=None, help="checkpoint folder (default: the shipped weights)")
-    ap.add_argument("--repeat", type=int, default=5, help="timed runs of each variant per size (default: 5)")
-    ap.add_argument("--batch", type=int, default=6, help="meshes in the batch runs; 0 skips them (default: 6)")
+    ap.add_argument("--repeat", type=int, default=5, help="timed in-process runs per variant and size (default: 5)")
+    ap.add_argument("--fresh", type=int, default=5, help="fresh autorig rig processes per variant; 0 skips (default: 5)")
+    ap.add_argument("--fresh-sizes", default="8200,6000",
+                    help="vertex counts of the fresh-process runs (default: 8200,6000: above and below "
+                         "--max-vertices, with and without decimation and weight transfer)")
+    ap.add_argument("--batch", type=int, default=24, help="meshes in the batch runs; 0 skips them (default: 24)")
     ap.add_argument("--batch-size", type=int, default=8200, help="vertices of each batch mesh (default: 8200)")
     ap.add_argument("--jobs", type=int, default=2, help="workers of the parallel batch run (default: 2)")
+    ap.add_argument("--baseline-src", default=None, metavar="DIR",
+                    help="source tree of the code to compare with, first on PYTHONPATH for the baseline runs")
     ap.add_argument("--threads", type=int, default=max(1, (os.cpu_count() or 1) - 1),
                     help="torch intra-op threads in the in-process children (default: cores - 1, as the CLI)")
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     ap.add_argument("--child", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--child-overlap", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--child-out", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child is not None:
         import torch
 
         torch.set_num_threads(args.threads)
-        print(json.dumps(child(args.child, args.weights, args.repeat)))
+        print(json.dumps(child(args.child, args.weights, args.repeat, bool(args.child_overlap), args.child_out)))
         return 0
+    if args.baseline_src and not (Path(args.baseline_src) / "autorig" / "__init__.py").is_file():
+        print(f"--baseline-src {args.baseline_src}: no autorig package there", file=sys.stderr)
+        return 2
     print(f"machine: {machine(args.threads)}")
     print(f"load average at start: {load_average()} (the machine is shared: compare ratios within this run)")
+    print(f"baseline: {'the tree ' + args.baseline_src if args.baseline_src else 'this code, overlap off'}")
+    report: dict = {"machine": machine(args.threads), "baseline_src": args.baseline_src}
+    check_trees(args)
+
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
-    rows = []
-    for n in sizes:
-        cmd = [sys.executable, __file__, "--child", str(n), "--repeat", str(args.repeat), "--threads",
-               str(args.threads)] + (["--weights", args.weights] if args.weights else [])
-        p = subprocess.run(cmd, capture_output=True, text=True)
-        if p.returncode != 0:
-            print(f"size {n}: failed\n{p.stderr[-3000:]}", file=sys.stderr)
-            return 1
-        rows.append(json.loads(p.stdout.strip().splitlines()[-1]))
-    print(f"input: {rows[0]['character']}, OBJ with v/vt/vn; networks: {rows[0]['models']}; SDF grid "
-          f"{rows[0]['grid']}^3; networks on <= 8000 vertices; medians of {args.repeat} runs after a warm-up")
+    rows = in_process(sizes, args) if sizes else []
+    report["in_process"] = rows
     for r in rows:
-        stages = [s for s in r["median"]["new"] if s != "total"]
-        print(f"\n{r['vertices']} vertices (networks on {r['working_vertices']}); rigs identical: "
-              f"{r['identical_rigs']}; peak RSS {r['peak_rss_mb']:.0f} MB; plain trimesh.load {r['trimesh_load_s']:.3f} s")
-        print(f"{'stage':<10} {'baseline':>9} {'new':>9}")
+        vs = r["variants"]
+        new = vs["new"]
+        print(f"\nin-process, {new['vertices']} vertices (networks on {new['working_vertices']}), "
+              f"{new['character']}, SDF grid {new['grid']}^3, medians of {args.repeat} runs after a warm-up; "
+              f"load average {r['load_average']}")
+        print("rigs identical to new: " + ", ".join(f"{k} {v}" for k, v in r["identical_to_new"].items())
+              + f"; peak RSS " + ", ".join(f"{k} {v['peak_rss_mb']:.0f} MB" for k, v in vs.items())
+              + f"; plain trimesh.load {new['trimesh_load_s']:.3f} s")
+        stages = [s for s in new["median"] if s != "total"]
+        names = list(vs)
+        print(f"{'stage':<10}" + "".join(f"{k:>9}" for k in names))
         for s in stages + ["total"]:
-            b, nw = r["median"]["baseline"].get(s, 0.0), r["median"]["new"].get(s, 0.0)
-            print(f"{s:<10} {b:>9.3f} {nw:>9.3f}")
-        tb, tn = r["median"]["baseline"]["total"], r["median"]["new"]["total"]
-        print(f"total baseline / new: {tb / tn:.2f}x; all totals: baseline "
-              f"{', '.join(f'{x:.2f}' for x in r['totals']['baseline'])}; new "
-              f"{', '.join(f'{x:.2f}' for x in r['totals']['new'])}")
-        if 6000 <= r["vertices"] <= 10000:
-            print(f"8K target (in-process total <= 1.5 s): {tn:.2f} s -> {'met' if tn <= 1.5 else 'NOT met'}")
-    brows = []
-    if args.batch > 0:
-        brows = batch(args.batch, args.jobs, args.weights, args.batch_size)
-        print(f"\nbatch of {args.batch} meshes of about {args.batch_size} vertices (outputs glb,json):")
-        print(f"{'run':<34} {'wall s':>7} {'mesh/s':>7} {'RSS MB':>7}")
-        for b in brows:
-            print(f"{b['run']:<34} {b['wall_s']:>7.1f} {b['meshes_per_s']:>7.2f} {b['peak_rss_mb']:>7.0f}")
-        fresh = brows[0]["fresh_process"]
-        med = {k: statistics.median(r[k] for r in fresh) for k in ("process_s", "load", "total")}
-        print(f"one autorig rig process (median of {len(fresh)}): {med['process_s']:.2f} s whole process; "
-              f"report.json timings_s.total {med['total']:.2f} s, of which load {med['load']:.2f} s (a fresh "
-              "process's load also imports trimesh and torch; compare the warm load above)")
-        par = brows[-1]
-        print(f"throughput target (>= 1 mesh/s with --jobs {args.jobs}): {par['meshes_per_s']:.2f} -> "
-              f"{'met' if par['meshes_per_s'] >= 1.0 else 'NOT met'}; peak RSS target (<= 1500 MB per worker): "
-              f"{par['peak_rss_mb']:.0f} MB -> {'met' if par['peak_rss_mb'] <= 1500 else 'NOT met'}")
+            print(f"{s:<10}" + "".join(f"{vs[k]['median'].get(s, 0.0):>9.3f}" for k in names))
+        tn = new["median"]["total"]
+        print("total ratios (baseline / new): " + ", ".join(
+            f"{k} {_ratio(vs[k]['median']['total'], tn)}" for k in names if k != "new"))
+        if 6000 <= new["vertices"] <= 10000:
+            print(f"8K target (warm in-process timings_s.total <= 1.5 s): {tn:.2f} s -> "
+                  f"{'met' if tn <= 1.5 else 'NOT met'}")
+
+    with tempfile.TemporaryDirectory() as tmp:
+        td = Path(tmp)
+        if args.fresh > 0:
+            report["fresh"] = []
+            for size in [int(x) for x in args.fresh_sizes.split(",") if x.strip()]:
+                fr = fresh(args, td, size)
+                report["fresh"].append(fr)
+                vs = fr["variants"]
+                keys = ["wall_s", "total", "load", "decimate", "sdf", "jointnet", "bind", "geodesic", "skinnet",
+                        "transfer", "peak_rss_mb"]
+                names = list(vs)
+                print(f"\nfresh process: autorig rig OBJ ({fr['vertices']} vertices) --format glb,json, median of "
+                      f"{args.fresh} per variant, alternating; load average {fr['load_average']}")
+                print(f"{'figure':<24}" + "".join(f"{k:>9}" for k in names))
+                for k in keys:
+                    label = {"wall_s": "whole process wall s", "total": "report timings_s.total",
+                             "peak_rss_mb": "peak RSS MB"}.get(k, f"  of which {k}")
+                    print(f"{label:<24}" + "".join(f"{vs[n]['median'].get(k, 0.0):>9.3f}" for n in names))
+                if "prev" in vs:
+                    p, nw = vs["prev"]["median"], vs["new"]["median"]
+                    print(f"ratios prev / new: whole process {_ratio(p['wall_s'], nw['wall_s'])}, "
+                          f"report total {_ratio(p['total'], nw['total'])}")
+        if args.batch > 0:
+            br = batch(args, td)
+            report["batch"] = br
+            print(f"\nbatch: {args.batch} meshes of about {args.batch_size} vertices, autorig rig FOLDER --jobs J "
+                  "--format glb,json")
+            print(f"{'variant':<8}{'jobs':>5}{'wall s':>8}{'whole mesh/s':>14}{'amortised mesh/s':>18}"
+                  f"{'1st J done s':>14}{'peak RSS MB':>13}  load average")
+            for b in br:
+                print(f"{b['variant']:<8}{b['jobs']:>5}{b['wall_s']:>8.1f}{b['whole_batch_mesh_per_s']:>14.2f}"
+                      f"{b['amortised_mesh_per_s']:>18.2f}{b['first_done_s']:>14.1f}{b['peak_rss_mb']:>13.0f}  "
+                      f"{b['load_average']}")
+            by = {(b["variant"], b["jobs"]): b for b in br}
+            if "prev" in {b["variant"] for b in br}:
+                for j in sorted({1, args.jobs}):
+                    p, nw = by[("prev", j)], by[("new", j)]
+                    print(f"ratios new / prev, --jobs {j}: whole batch "
+                          f"{_ratio(nw['whole_batch_mesh_per_s'], p['whole_batch_mesh_per_s'])}, amortised "
+                          f"{_ratio(nw['amortised_mesh_per_s'], p['amortised_mesh_per_s'])}")
+            par = by[("new", args.jobs)]
+            print(f"throughput target (>= 1 mesh/s with --jobs {args.jobs}): amortised "
+                  f"{par['amortised_mesh_per_s']:.2f}, whole batch {par['whole_batch_mesh_per_s']:.2f} -> "
+                  f"{'met' if par['amortised_mesh_per_s'] >= 1.0 else 'NOT met'} (amortised), "
+                  f"{'met' if par['whole_batch_mesh_per_s'] >= 1.0 else 'NOT met'} (whole batch); "
+                  f"peak RSS target (<= 1500 MB per worker): {par['peak_rss_mb']:.0f} MB -> "
+                  f"{'met' if par['peak_rss_mb'] <= 1500 else 'NOT met'}")
     print(f"\nload average at end: {load_average()}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"machine": machine(args.threads), "rows": rows, "batch": brows},
-                                              indent=2))
+        Path(args.json).write_text(json.dumps(report, indent=2, default=str))
     return 0
 
 

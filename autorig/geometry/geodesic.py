@@ -21,18 +21,26 @@ voxel graph per bone does the same in well under a second:
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..skeleton import BONES, NUM_BONES, NUM_JOINTS
 from .voxel import SDFGrid
 
-__all__ = ["bone_distances", "point_segment_distance"]
+__all__ = ["VolumeReadout", "bone_distances", "point_segment_distance", "volume_readout"]
 
 # the 13 "forward" offsets of the 26-neighbourhood; each undirected edge once
 _OFFSETS = np.array(
     [(dx, dy, dz) for dx in (-1, 0, 1) for dy in (-1, 0, 1) for dz in (-1, 0, 1) if (dx, dy, dz) > (0, 0, 0)],
     dtype=np.int64,
 )
+
+
+#: Vertices per piece of the visibility test: (piece, k, 3) sample points stay in cache.
+#: The chunk sizes change the speed only (measured on the 8K reference: visibility 0.035
+#: -> 0.02 s, the straight-line test 0.07 -> 0.043 s with 64K samples instead of 1M), not a value.
+_VISIBLE_CHUNK = 2048
 
 
 def point_segment_distance(p, a, b) -> np.ndarray:
@@ -118,8 +126,73 @@ def _bone_sources(a, b, centres, node_of, spec, inside_tree):
     return nodes, point_segment_distance(centres[nodes], a, b)
 
 
+@dataclass
+class VolumeReadout:
+    """What :func:`bone_distances` needs of a mesh and its SDF that does not depend on the joints.
+
+    Attributes:
+        node_of: (R, R, R) int64 graph node of each interior voxel (-1 elsewhere).
+        centres: (N, 3) interior voxel centres, world units.
+        edges: (E, 2) int64 and lengths (E,): the interior voxel graph, each edge once.
+        tree: cKDTree of ``centres``.
+        straight: (V, k) distance from each vertex to its k nearest interior voxels; cand: (V, k) their nodes.
+        visible: (V, k) bool, whether the vertex sees each of them through the volume.
+        open_grid: (R, R, R) bool, inside or within half a voxel of the surface.
+    """
+
+    node_of: np.ndarray
+    centres: np.ndarray
+    edges: np.ndarray
+    lengths: np.ndarray
+    tree: object
+    straight: np.ndarray
+    cand: np.ndarray
+    visible: np.ndarray
+    open_grid: np.ndarray
+
+
+def volume_readout(verts, sdf: SDFGrid, k_candidates: int = 16) -> VolumeReadout | None:
+    """The joint-independent half of :func:`bone_distances` (None for a volume without interior voxels).
+
+    It can run while the joints are still being predicted; passing it to
+    :func:`bone_distances` gives the same result as letting that compute it.
+
+    Args:
+        verts: (V, 3) mesh vertices, in the SDF's frame.
+        sdf: the mesh's :class:`SDFGrid`.
+        k_candidates: interior voxels considered per vertex for the readout.
+    """
+    from scipy.spatial import cKDTree
+
+    verts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    spec = sdf.spec
+    h = spec.voxel_size
+    inside = sdf.values <= 0
+    if not inside.any() or len(verts) == 0:
+        return None
+    node_of, idx, edges, length = _interior_graph(inside, spec, h)
+    centres = spec.grid_to_world(idx)
+    N = len(idx)
+    inside_tree = cKDTree(centres)
+    # Readout over the nearest interior voxels the vertex can see through the volume.
+    k = min(k_candidates, N)
+    straight, cand = inside_tree.query(verts, k=k)
+    straight, cand = straight.reshape(len(verts), k), cand.reshape(len(verts), k)
+    # "open": inside, or within half a voxel of the surface (vertices sit on it)
+    open_grid = sdf.values < 0.5 * h
+    fractions = np.array([0.25, 0.5, 0.75])
+    visible = np.empty(cand.shape, dtype=bool)  # (V, k)
+    for lo in range(0, len(verts), _VISIBLE_CHUNK):  # in cache-sized pieces; each point is independent
+        v, c = verts[lo: lo + _VISIBLE_CHUNK], cand[lo: lo + _VISIBLE_CHUNK]
+        along = v[:, None, None] + fractions[None, None, :, None] * (centres[c][:, :, None] - v[:, None, None])
+        visible[lo: lo + _VISIBLE_CHUNK] = _open_at(along, open_grid, spec).all(-1)
+    visible[~visible.any(1), 0] = True  # nothing visible: fall back to the nearest voxel
+    return VolumeReadout(node_of, centres, edges, length, inside_tree, straight, cand, visible, open_grid)
+
+
 def bone_distances(
-    verts, sdf: SDFGrid, joints, k_candidates: int = 16, sight_voxels: float = 12.0
+    verts, sdf: SDFGrid, joints, k_candidates: int = 16, sight_voxels: float = 12.0,
+    readout: VolumeReadout | None = None,
 ) -> np.ndarray:
     """Volumetric geodesic distance from every vertex to every bone of ``skeleton.BONES``.
 
@@ -131,13 +204,14 @@ def bone_distances(
         sight_voxels: bones within this many voxels of a vertex, in sight through the
             volume, get the straight distance (beyond, the graph's excess, typically
             a few percent, stays).
+        readout: :func:`volume_readout` of these vertices, SDF and ``k_candidates``,
+            when already computed.
     Returns:
         (V, 26) float32, in the SDF's world units. Without any interior voxel (an
         open sheet) the Euclidean vertex-bone distance is returned instead.
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
-    from scipy.spatial import cKDTree
 
     verts = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
     joints = np.asarray(joints, dtype=np.float64).reshape(-1, 3)
@@ -147,20 +221,19 @@ def bone_distances(
     h = spec.voxel_size
     if len(verts) == 0:
         return np.zeros((0, NUM_BONES), dtype=np.float32)
-    inside = sdf.values <= 0
-    if not inside.any():
+    if not (sdf.values <= 0).any():
         return np.stack([point_segment_distance(verts, joints[a], joints[b]) for a, b in BONES], 1).astype(np.float32)
-
-    node_of, idx, edges, length = _interior_graph(inside, spec, h)
-    centres = spec.grid_to_world(idx)
-    N = len(idx)
-    inside_tree = cKDTree(centres)
+    r = readout if readout is not None else volume_readout(verts, sdf, k_candidates)
+    if r.straight.shape[0] != len(verts):
+        raise ValueError(f"the readout is of {r.straight.shape[0]} vertices, not {len(verts)}")
+    centres, N = r.centres, len(r.centres)
 
     # One virtual source per bone, joined to the bone's seed voxels by their offsets,
     # turns the multi-source search with initial distances into a plain Dijkstra.
+    edges, length = r.edges, r.lengths
     rows, cols, w = [edges[:, 0], edges[:, 1]], [edges[:, 1], edges[:, 0]], [length, length]
     for bi, (a, b) in enumerate(BONES):
-        nodes, d = _bone_sources(joints[a], joints[b], centres, node_of, spec, inside_tree)
+        nodes, d = _bone_sources(joints[a], joints[b], centres, r.node_of, spec, r.tree)
         rows.append(np.full(len(nodes), N + bi))
         cols.append(nodes)
         w.append(d + 1e-12)  # strictly positive: a sparse graph's explicit zeros are not edges
@@ -169,21 +242,11 @@ def bone_distances(
     ).tocsr()
     dist = dijkstra(graph, directed=True, indices=np.arange(N, N + NUM_BONES))[:, :N].T  # (N, 26)
 
-    # Readout over the nearest interior voxels the vertex can see through the volume.
-    k = min(k_candidates, N)
-    straight, cand = inside_tree.query(verts, k=k)
-    straight, cand = straight.reshape(len(verts), k), cand.reshape(len(verts), k)
-    # "open": inside, or within half a voxel of the surface (vertices sit on it)
-    open_grid = sdf.values < 0.5 * h
-    fractions = np.array([0.25, 0.5, 0.75])
-    along = verts[:, None, None] + fractions[None, None, :, None] * (centres[cand][:, :, None] - verts[:, None, None])
-    visible = _open_at(along, open_grid, spec).all(-1)  # (V, k)
-    visible[~visible.any(1), 0] = True  # nothing visible: fall back to the nearest voxel
     geo = np.full((len(verts), NUM_BONES), np.inf)
-    for j in range(k):
-        via = dist[cand[:, j]] + straight[:, j, None]
-        np.minimum(geo, np.where(visible[:, j, None], via, np.inf), out=geo)
-    return _straight_where_visible(verts, joints, geo, open_grid, spec, sight_voxels * h).astype(np.float32)
+    for j in range(r.cand.shape[1]):
+        via = dist[r.cand[:, j]] + r.straight[:, j, None]
+        np.minimum(geo, np.where(r.visible[:, j, None], via, np.inf), out=geo)
+    return _straight_where_visible(verts, joints, geo, r.open_grid, spec, sight_voxels * h).astype(np.float32)
 
 
 def _open_at(points, open_grid: np.ndarray, spec) -> np.ndarray:
@@ -195,7 +258,7 @@ def _open_at(points, open_grid: np.ndarray, spec) -> np.ndarray:
     return open_grid[g[..., 0], g[..., 1], g[..., 2]] & inside
 
 
-def _straight_where_visible(verts, joints, geo, open_grid, spec, max_dist: float, chunk: int = 1_000_000):
+def _straight_where_visible(verts, joints, geo, open_grid, spec, max_dist: float, chunk: int = 65536):
     """Replace graph distances by the straight distance where the bone is in sight.
 
     Voxel paths zig-zag: the 26-neighbourhood metric overestimates straight runs by

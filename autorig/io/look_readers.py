@@ -203,12 +203,14 @@ def _floats_of(s: str, n: int, default) -> list[float]:
         return list(default)
 
 
-def obj_materials(obj_path: Path) -> tuple[dict[str, int], list[Material], _Images, list[str]]:
-    """Materials of every MTL an OBJ names, with their texture files' bytes."""
-    libs = []
-    for line in obj_path.read_text(errors="replace").splitlines():
-        if line.startswith("mtllib"):
-            libs.append(line.split(None, 1)[1].strip() if len(line.split(None, 1)) > 1 else "")
+def obj_materials(obj_path: Path, libs: list[str] | None = None) -> tuple[dict[str, int], list[Material], _Images,
+                                                                         list[str]]:
+    """Materials of every MTL an OBJ names (``libs``: those names, when already read), with their texture files' bytes."""
+    if libs is None:
+        libs = []
+        for line in obj_path.read_text(errors="replace").splitlines():
+            if line.startswith("mtllib"):
+                libs.append(line.split(None, 1)[1].strip() if len(line.split(None, 1)) > 1 else "")
     index: dict[str, int] = {}
     materials: list[Material] = []
     tables = _Images()
@@ -262,6 +264,36 @@ def read_obj_with_look(path: Path):
     head = path.read_bytes()
     if b"mtllib" not in head and b"\nvt " not in head:
         return None
+    from autorig.io.obj_fast import read_obj_fast
+
+    # (vertices, faces, uv or None, material name or None, name, transform) per piece
+    fast = read_obj_fast(path, head)
+    if fast is not None:  # the common exporter OBJ, read as trimesh reads it, without importing trimesh
+        pieces = [(fast.verts, fast.faces, fast.uv, fast.material, "", np.eye(4))]
+    else:
+        pieces = _trimesh_obj_pieces(path)
+        if pieces is None:
+            return None
+    index, materials, tables, warnings = obj_materials(path, fast.mtllibs if fast is not None else None)
+    verts, faces, prims, off = [], [], [], 0
+    for mi, (gv, gf, uv, mat, gname, T) in enumerate(pieces):
+        v = np.asarray(gv, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
+        f = np.asarray(gf, dtype=np.int64)
+        verts.append(v)
+        faces.append(f + off)
+        uvs = {}
+        if uv is not None and len(uv) == len(v):
+            uv = np.asarray(uv, dtype=np.float64)
+            uvs[0] = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
+        prims.append(Primitive(np.arange(off, off + len(v)), f.copy(), uvs, None, None, index.get(mat), mi,
+                               str(gname or mat or f"part{mi}")))
+        off += len(v)
+    look = Look(prims, materials, tables.textures, tables.images, warnings)
+    return np.concatenate(verts), np.concatenate(faces), "unknown", look
+
+
+def _trimesh_obj_pieces(path: Path):
+    """The OBJ's pieces as trimesh loads them (one per material group), or None."""
     import trimesh
 
     try:
@@ -269,36 +301,21 @@ def read_obj_with_look(path: Path):
     except Exception as e:  # noqa: BLE001 - trimesh raises many types for malformed files
         raise InputError(f"{path}: cannot read OBJ ({type(e).__name__}: {e})") from None
     if isinstance(loaded, trimesh.Trimesh):
-        pieces = [(loaded, np.eye(4))]
+        found = [(loaded, np.eye(4))]
     elif isinstance(loaded, trimesh.Scene):
-        pieces = []
+        found = []
         for node in loaded.graph.nodes_geometry:
             T, gname = loaded.graph[node]
             g = loaded.geometry[gname]
             if isinstance(g, trimesh.Trimesh) and len(g.faces):
-                pieces.append((g, T))
+                found.append((g, T))
     else:
         return None
-    if not pieces:
+    if not found:
         return None
-    index, materials, tables, warnings = obj_materials(path)
-    verts, faces, prims, off = [], [], [], 0
-    for mi, (g, T) in enumerate(pieces):
-        v = np.asarray(g.vertices, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
-        f = np.asarray(g.faces, dtype=np.int64)
-        verts.append(v)
-        faces.append(f + off)
-        uvs = {}
-        uv = getattr(g.visual, "uv", None)
-        if uv is not None and len(uv) == len(v):
-            uv = np.asarray(uv, dtype=np.float64)
-            uvs[0] = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1)
-        mat = getattr(getattr(g.visual, "material", None), "name", None)
-        prims.append(Primitive(np.arange(off, off + len(v)), f.copy(), uvs, None, None, index.get(mat), mi,
-                               str(g.metadata.get("name", "") or mat or f"part{mi}")))
-        off += len(v)
-    look = Look(prims, materials, tables.textures, tables.images, warnings)
-    return np.concatenate(verts), np.concatenate(faces), "unknown", look
+    return [(g.vertices, g.faces, getattr(g.visual, "uv", None),
+             getattr(getattr(g.visual, "material", None), "name", None), g.metadata.get("name", ""), T)
+            for g, T in found]
 
 
 def look_of_rig(path: Path, rest_verts: np.ndarray) -> Look | None:

@@ -1,7 +1,8 @@
 """Static mesh input: one triangle mesh in file units, as posed in the file.
 
 OBJ, PLY, STL, OFF and GLB/glTF go through trimesh (scene node transforms applied,
-all geometry concatenated); FBX goes through ufbx (all mesh instances merged, skinned
+all geometry concatenated; the common OBJs through :mod:`autorig.io.obj_fast`, which
+gives the same arrays without importing trimesh); FBX goes through ufbx (all mesh instances merged, skinned
 meshes as the file's stored pose deforms them). Every failure is an
 :class:`~autorig.errors.InputError` with one readable line.
 """
@@ -110,6 +111,12 @@ def guess_up_axis(verts: np.ndarray, faces: np.ndarray | None = None) -> str:
 
 
 def _load_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
+    if path.suffix.lower() == ".obj":
+        from autorig.io.obj_fast import read_obj_fast
+
+        fast = read_obj_fast(path)  # the same arrays trimesh gives, without importing it
+        if fast is not None:
+            return fast.verts, fast.faces, "unknown"
     import trimesh
 
     try:
