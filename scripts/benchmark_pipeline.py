@@ -38,8 +38,9 @@ rig FOLDER -o OUT --jobs J --format glb,json``. Two throughputs: *whole batch* =
 / wall clock of the command, worker start-up (spawn, imports, network load) and the
 first mesh's one-off imports included; *amortised* = the meshes after the first J /
 the time between the J-th and the last completion (report.json times), which is what
-a batch large enough to hide the start-up tends to. Peak RSS is the largest process of
-each run (for J > 1: the largest worker).
+a batch large enough to hide the start-up tends to; and the CPU seconds per mesh (user +
+system of the command and its workers, start-up included), which move much less with
+the load. Peak RSS is the largest process of each run (for J > 1: the largest worker).
 
 Timings on a shared machine move with its load: the CPU, core count and load average
 are printed with every section; compare the ratios of one run, not figures across runs.
@@ -246,18 +247,19 @@ def in_process(sizes, args) -> list[dict]:
 # ----------------------------------------------------------------------------------
 
 
-def _timed_rss(cmd: list[str], env: dict) -> tuple[float, float, int]:
-    """(wall s, peak RSS MB of the largest process, exit code) of ``cmd`` run through a wrapper.
+def _timed_rss(cmd: list[str], env: dict, cpu: bool = False):
+    """(wall s, peak RSS MB of the largest process, exit code[, CPU s]) of ``cmd`` run through a wrapper.
 
     The wrapper's RUSAGE_CHILDREN covers the command and every process it waited for
-    (the batch's workers), and nothing the benchmark ran before."""
+    (the batch's workers), and nothing the benchmark ran before; CPU s is their user +
+    system time, which moves much less with the machine's load than the wall clock."""
     code = ("import resource, subprocess, sys, time, json; t = time.perf_counter(); "
             "rc = subprocess.call(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL); "
-            "print(json.dumps([time.perf_counter() - t, "
-            "resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0, rc]))")
+            "u = resource.getrusage(resource.RUSAGE_CHILDREN); "
+            "print(json.dumps([time.perf_counter() - t, u.ru_maxrss / 1024.0, rc, u.ru_utime + u.ru_stime]))")
     p = subprocess.run([sys.executable, "-c", code, *cmd], capture_output=True, text=True, env=env, cwd=tree_of(env))
-    wall, rss, rc = json.loads(p.stdout.strip().splitlines()[-1])
-    return wall, rss, rc
+    wall, rss, rc, cpu_s = json.loads(p.stdout.strip().splitlines()[-1])
+    return (wall, rss, rc, cpu_s) if cpu else (wall, rss, rc)
 
 
 RIG = [sys.executable, "-m", "autorig", "rig"]
@@ -317,7 +319,8 @@ def batch(args, td: Path) -> list[dict]:
         for name, tree in _variants(args):
             out = td / f"batch-{name}-j{j}"
             t_start = time.time()
-            w, rss, rc = _timed_rss(RIG + [str(src), "-o", str(out), "--jobs", str(j)] + extra, variant_env(tree))
+            w, rss, rc, cpu_s = _timed_rss(RIG + [str(src), "-o", str(out), "--jobs", str(j)] + extra,
+                                           variant_env(tree), cpu=True)
             if rc != 0:
                 raise RuntimeError(f"autorig rig FOLDER --jobs {j} ({name}) failed (exit {rc})")
             done = sorted((p.stat().st_mtime - t_start) for p in out.glob("*/report.json"))
@@ -327,6 +330,7 @@ def batch(args, td: Path) -> list[dict]:
                 else float("nan")
             rows.append({"variant": name, "jobs": j, "wall_s": w, "whole_batch_mesh_per_s": args.batch / w,
                          "amortised_mesh_per_s": steady, "first_done_s": done[j - 1], "peak_rss_mb": rss,
+                         "cpu_s_per_mesh": cpu_s / args.batch,
                          "load_average": load_average()})
     return rows
 
@@ -426,11 +430,13 @@ def main() -> int:
             print(f"\nbatch: {args.batch} meshes of about {args.batch_size} vertices, autorig rig FOLDER --jobs J "
                   "--format glb,json")
             print(f"{'variant':<8}{'jobs':>5}{'wall s':>8}{'whole mesh/s':>14}{'amortised mesh/s':>18}"
-                  f"{'1st J done s':>14}{'peak RSS MB':>13}  load average")
+                  f"{'1st J done s':>14}{'CPU s/mesh':>12}{'peak RSS MB':>13}  load average")
             for b in br:
                 print(f"{b['variant']:<8}{b['jobs']:>5}{b['wall_s']:>8.1f}{b['whole_batch_mesh_per_s']:>14.2f}"
-                      f"{b['amortised_mesh_per_s']:>18.2f}{b['first_done_s']:>14.1f}{b['peak_rss_mb']:>13.0f}  "
-                      f"{b['load_average']}")
+                      f"{b['amortised_mesh_per_s']:>18.2f}{b['first_done_s']:>14.1f}{b['cpu_s_per_mesh']:>12.2f}"
+                      f"{b['peak_rss_mb']:>13.0f}  {b['load_average']}")
+            print("(CPU s/mesh: user + system seconds of the command and its workers over the meshes, start-up "
+                  "included; on J otherwise idle cores the whole batch tends to J / that)")
             by = {(b["variant"], b["jobs"]): b for b in br}
             if "prev" in {b["variant"] for b in br}:
                 for j in sorted({1, args.jobs}):
