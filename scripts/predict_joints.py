@@ -43,6 +43,9 @@ def main(argv=None) -> int:
     ap.add_argument("--facing", default=None,
                     help="a FacingNet checkpoint: its facing names the sides (as the pipeline does when the "
                          "weights folder holds facingnet.pt)")
+    ap.add_argument("--part", default=None, metavar="I/K",
+                    help="only every K-th shard from the I-th (0-based): run K processes with 0/K .. K-1/K, "
+                         "then once without --part to assemble the .npz")
     ap.add_argument("--limit", type=int, default=None, help="only the first N shards (smoke runs)")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
@@ -70,6 +73,15 @@ def main(argv=None) -> int:
         print(f"predict_joints: error: {e}", file=sys.stderr)
         return 1
     shards = shards[: args.limit] if args.limit else shards
+    todo = shards
+    if args.part:
+        try:
+            i, k = (int(v) for v in args.part.split("/"))
+            assert 0 <= i < k
+        except (ValueError, AssertionError):
+            print(f"predict_joints: error: --part {args.part!r}: expected I/K with 0 <= I < K", file=sys.stderr)
+            return 1
+        todo = shards[i::k]
     model = load_model(state)
     model.eval()
     decode = dict(model.decode)
@@ -90,7 +102,7 @@ def main(argv=None) -> int:
         d = read_shard(shard, ("character",))
         return str(d["character"]) if "character" in d else Path(shard).stem
 
-    for shard in tqdm(shards, desc=f"predict {args.split}", unit="shard"):
+    for shard in tqdm(todo, desc=f"predict {args.split}", unit="shard"):
         part = parts / f"{_safe(character_of(shard))}.npy"
         if part.exists():
             continue
@@ -110,6 +122,9 @@ def main(argv=None) -> int:
         np.save(buf, pred, allow_pickle=False)
         atomic_write_bytes(part, buf.getvalue())
 
+    if args.part:
+        print(f"predict_joints: part {args.part} done ({len(todo)} shards); run without --part to assemble")
+        return 0
     # Assemble only when the whole split is done, so a partial .npz never exists.
     found = {}
     for shard in shards:

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped weights, in two stages; every step resumes after a kill (re-run the
+# The recipe of the shipped weights, in three stages; every step resumes after a kill (re-run the
 # script: the builds skip finished shards, the trainers continue from last.pt).
 #
 #   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
@@ -7,13 +7,18 @@
 #   2. fine-tune: configs/data/cpu_real.yaml (anny + the rigged game characters of ../shared at
 #      40 % of the samples, rest-like and frame-0 poses, game-asset augmentation), each network
 #      starting from stage 1 (train.init_from), then the decoder tuned on the validation split
-#      (the stage-1 network is a candidate too) and the export into autorig/weights/.
+#      (the stage-1 network is a candidate too) and the export into autorig/weights/;
+#   3. refine: on the same data, FacingNet from scratch (the facing the decoder names left and
+#      right by), JointNet fine-tuned further from stage 2, the decoder tuned again with the
+#      facing (stage 2's network a candidate), JointNet's own predictions on the training split,
+#      RotNet fine-tuned on them (augment.predictions), and the export into autorig/weights/.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   STAGES       which stages to run (default "base finetune"); BASE_WEIGHTS=DIR with STAGES=finetune
-#                starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the release before)
+#   STAGES       which stages to run (default "base finetune refine"); BASE_WEIGHTS=DIR with
+#                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
+#                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder
 #   LIMIT        characters of each data config to build (default: all)
 #   THREADS      torch threads per trainer
 set -euo pipefail
@@ -21,7 +26,7 @@ cd "$(dirname "$0")/.."
 ROOT=${1:-datasets}
 RUNS=${2:-runs/release}
 THREADS=${THREADS:-1}
-STAGES=${STAGES:-base finetune}
+STAGES=${STAGES:-base finetune refine}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
@@ -66,4 +71,29 @@ if [[ " $STAGES " == *" finetune "* ]]; then
     "$BASE/jointnet.pt" --data "$DATA" --samples 32 --out "$RUNS/ft/jointnet/tuned.pt"
   python scripts/export_weights.py --jointnet "$RUNS/ft/jointnet/tuned.pt" --rotnet "$RUNS/ft/rotnet/best.pt" \
     --skinnet "$RUNS/ft/skinnet/best.pt" --out autorig/weights
+fi
+
+if [[ " $STAGES " == *" refine "* ]]; then
+  FT=${FT_RUNS:-$RUNS/ft}
+  DATA="$ROOT/cpu_real"
+  R3="$RUNS/refine"
+  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R3/facingnet") \
+    data.root="$DATA" out_dir="$R3/facingnet" threads="$THREADS" &
+  fn=$!
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R3/jointnet") \
+    data.root="$DATA" out_dir="$R3/jointnet" threads="$THREADS" train.epochs=2 train.lr=7.0e-4 \
+    train.init_from="$FT/jointnet/tuned.pt" train.val_every_steps=1000 train.val_max_batches=40
+  wait "$fn"
+  python scripts/tune_decoder.py --checkpoint "$R3/jointnet/best.pt" "$R3/jointnet/last.pt" \
+    "$FT/jointnet/tuned.pt" --facing "$R3/facingnet/best.pt" --data "$DATA" --samples 64 \
+    --out "$R3/jointnet/tuned.pt"
+  # JointNet's own errors for RotNet (plain forward pass: 8-view averaging would triple the time)
+  python scripts/predict_joints.py --checkpoint "$R3/jointnet/tuned.pt" --facing "$R3/facingnet/best.pt" \
+    --data "$DATA" --split train --no-tta --out "$R3/pred_train.npz" --threads "$THREADS"
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R3/rotnet") \
+    data.root="$DATA" out_dir="$R3/rotnet" threads="$THREADS" train.epochs=60 \
+    train.init_from="$FT/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R3/pred_train.npz"
+  python scripts/export_weights.py --jointnet "$R3/jointnet/tuned.pt" --rotnet "$R3/rotnet/best.pt" \
+    --skinnet "$FT/skinnet/best.pt" --facingnet "$R3/facingnet/best.pt" --out autorig/weights
 fi

@@ -14,8 +14,9 @@ checkpoint whose ``config.decode`` is the best setting (the trainer's own best.p
 chosen with the untuned decoder, so its last.pt can be the better network). Only the
 decoder's few numbers are chosen here; the network is untouched, and the test split is
 never read. With ``--facing``, FacingNet's facing (autorig/models/facingnet.py) is
-computed once per pose too and its weight ``w_facenet`` joins the grid; the pipeline uses
-it when the weights folder holds that ``facingnet.pt``.
+computed once per pose too and its weight ``w_facenet`` and the side-keeping reward
+``w_side`` join the grid (``FACING_GRID``); the pipeline uses it when the weights folder
+holds that ``facingnet.pt``.
 
 Anny bodies and real characters are scored apart (``--samples`` poses of each kind, spread
 evenly over its poses) and a setting is chosen on the mean of the kinds' means, so the
@@ -34,8 +35,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 GRID = {"w_len": (1.0, 3.0, 10.0), "w_face": (0.0, 3.0, 10.0, 30.0), "w_overlap": (5.0,), "k": (4,)}
-#: extra grid axis with --facing (weights of FacingNet's unit facing vs the knee/toe cue)
-FACING_GRID = (0.0, 1.0, 3.0, 10.0, 100.0)
+#: the grid with --facing: FacingNet's weight against the knee/toe cue, and the side-keeping
+#: reward of the limb pairing (autorig/models/joint_decode.py), on a smaller grid of the others
+FACING_GRID = {"w_len": (1.0, 3.0), "w_face": (3.0, 10.0), "w_overlap": (5.0,), "k": (4,),
+               "w_facenet": (0.0, 1.0, 3.0, 10.0), "w_side": (0.0, 3.0, 10.0)}
 
 
 def main(argv=None) -> int:
@@ -67,7 +70,7 @@ def main(argv=None) -> int:
         from autorig.models.facingnet import predict_facing
 
         facing_net = load_facingnet(args.facing)
-    grid = dict(GRID, **({"w_facenet": FACING_GRID} if facing_net is not None else {}))
+    grid = FACING_GRID if facing_net is not None else GRID
 
     def tune(path: str):
         """Best (val MPJPE, decode config, checkpoint state) for one checkpoint."""

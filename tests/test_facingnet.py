@@ -67,7 +67,9 @@ def test_test_time_averaging_is_exactly_equivariant():
     net = FacingNet(width=2, hidden=8, resolution=32).eval()
     x = torch.randn(2, 1, 32, 32, 32)
     base = predict_facing(net, x)
-    torch.testing.assert_close(base.norm(dim=-1), torch.ones(2))
+    # the mean of 8 unit vectors: at most 1 long, exactly 1 only when the views agree
+    assert torch.all(base.norm(dim=-1) <= 1.0 + 1e-6)
+    torch.testing.assert_close(predict_facing(net, x, tta=False).norm(dim=-1), torch.ones(2))
     for k in range(1, 4):
         torch.testing.assert_close(predict_facing(net, _turn(x, k)), _turn_vec(base, k), atol=1e-5, rtol=1e-5)
     mirrored = predict_facing(net, torch.flip(x, dims=[-3]))

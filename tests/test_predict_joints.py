@@ -81,3 +81,23 @@ def test_bad_checkpoint_is_one_line(synth, tmp_path):
     assert r.returncode == 1
     assert r.stderr.strip().count("\n") == 0 and "not a JointNet checkpoint" in r.stderr
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_parts_in_separate_processes_assemble_to_the_same_file(synth, tmp_path):
+    """--part I/K splits the shards between processes; no .npz until the assembling run, which
+    then equals a single process's file."""
+    one, split = tmp_path / "one.npz", tmp_path / "split.npz"
+    common = ("--checkpoint", CKPT, "--data", synth, "--split", "train", "--no-tta")
+    assert _run(*common, "--out", one).returncode == 0
+    for part in ("0/2", "1/2"):
+        r = _run(*common, "--out", split, "--part", part)
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert not split.exists()
+    assert len(list(split.with_name(split.name + ".parts").glob("*.npy"))) == 2
+    assert _run(*common, "--out", split).returncode == 0
+    with np.load(one, allow_pickle=False) as a, np.load(split, allow_pickle=False) as b:
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            np.testing.assert_array_equal(a[k], b[k])
+    r = _run(*common, "--out", tmp_path / "x.npz", "--part", "2/2")
+    assert r.returncode == 1 and "--part" in r.stderr and r.stderr.strip().count("\n") == 0

@@ -102,14 +102,17 @@ def _turn_vec(v: torch.Tensor, quarter_turns: int) -> torch.Tensor:
 
 @torch.no_grad()
 def predict_facing(model: FacingNet, x: torch.Tensor, tta: bool = True) -> torch.Tensor:
-    """Unit forward directions of a batch of grids, in the grid's (= network) frame.
+    """Forward directions of a batch of grids, in the grid's (= network) frame.
+
+    With ``tta`` the answer is the mean of the eight views' unit vectors, so its length
+    (<= 1) says how much the views agree: the decoder weighs the facing by it.
 
     Args:
         model: a FacingNet in eval mode.
         x: (B, 1, R, R, R) network input (the clipped SDF).
         tta: average the eight exact grid symmetries (4 quarter turns x mirror).
     Returns:
-        (B, 3) float32 unit vectors.
+        (B, 3) float32: unit vectors without ``tta``, their mean over the views with it.
     """
     from autorig.models.jointnet import tta_views
 
@@ -124,7 +127,7 @@ def predict_facing(model: FacingNet, x: torch.Tensor, tta: bool = True) -> torch
             if mirror:
                 v = v * torch.tensor([-1.0, 1.0, 1.0], device=v.device)
             acc += v
-    return F.normalize(acc, dim=-1, eps=1e-9)
+    return acc / 8.0
 
 
 def facing_agreement(pred: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:

@@ -63,6 +63,7 @@ class DecodeParams:
     w_overlap: float = 5.0
     w_face: float = 10.0
     w_facenet: float = 0.0           # weight of FacingNet's facing (0: knees and toes only)
+    w_side: float = 0.0              # with a facing: reward for a limb pair that keeps to its two sides
     overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
     limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
     std_floor: float = 0.12
@@ -287,6 +288,18 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
     up = to_world(out[_TORSO[1]][None].astype(np.float64))[0] - to_world(out[_TORSO[0]][None].astype(np.float64))[0]
     up = up / max(np.linalg.norm(up), 1e-9)
 
+    # The body's left-right axis from FacingNet's facing (its sign does not matter here): a
+    # pair of limbs whose chains stay on opposite sides of the spine along their whole length
+    # is preferred over one that crosses, which is how a limb built from peaks of both sides
+    # looks (on real characters' validation poses, most "mirrored" joints that remained
+    # with the true facing given).
+    side_axis = None
+    if facing is not None and prm.w_side:
+        f = np.asarray(facing, dtype=np.float64).reshape(3)
+        f = f - np.dot(f, up) * up
+        if np.linalg.norm(f) > 1e-6:
+            side_axis = np.cross(up, f / np.linalg.norm(f))
+
     pairs = {}
     for part, anchor in (("Arm", JOINT_INDEX["Spine2"]), ("Leg", JOINT_INDEX["Hips"])):
         left, right = LIMBS["Left" + part], LIMBS["Right" + part]
@@ -310,6 +323,11 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         dist = np.linalg.norm(pos[:, None, :, None] - pos[None, :, None, :], axis=-1)
         clash = (dist < prm.overlap_voxels * q).sum((-1, -2))                      # (M, M)
         tot = score[:, None] + score[None, :] - prm.w_overlap * clash
+        if side_axis is not None:
+            # mean signed offset of each chain from the spine along the side axis, in torso
+            # lengths, each joint's share capped so one far joint cannot carry a chain
+            side = np.clip(((pos - apos) @ side_axis) / max(torso, 1e-9), -0.5, 0.5).mean(1)   # (M,)
+            tot = tot + prm.w_side * np.abs(side[:, None] - side[None, :])
         a, b = np.unravel_index(int(np.argmax(tot)), tot.shape)
         rows = np.arange(len(left))
         as_left = lab_l[rows, combos[a]].sum() + lab_r[rows, combos[b]].sum()     # A left, B right
@@ -320,8 +338,8 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
     net_face = np.zeros(3)
     if facing is not None and prm.w_facenet:
         f = np.asarray(facing, dtype=np.float64).reshape(3)
-        f = f - np.dot(f, up) * up
-        net_face = prm.w_facenet * f / max(np.linalg.norm(f), 1e-9)
+        # its length (the agreement of FacingNet's test-time views, <= 1) is its confidence
+        net_face = prm.w_facenet * (f - np.dot(f, up) * up)
     # The side of a chain is read at its second joint: the upper arm for arms, the knee
     # for legs. The hip joints sit ~0.1 of height apart and the heatmaps place them
     # least well, so reading legs at the hips named them wrong in 19% of anny validation
