@@ -291,3 +291,40 @@ def test_fit_normalization_rejects_degenerate():
         fit_normalization(np.zeros((0, 3)))
     with pytest.raises(InputError):
         up_axis_rotation("W")
+
+
+batch_shapes = st.lists(st.lists(st.sampled_from([0, 1, 2, 3, 5]), max_size=4), min_size=1, max_size=3)
+
+
+@SETTINGS
+@given(batch_shapes)
+def test_broadcast_shapes_agrees_with_torch(shapes):
+    try:
+        want = torch.broadcast_shapes(*shapes)
+    except RuntimeError:
+        with pytest.raises(RuntimeError):
+            kin._broadcast_shapes(*shapes)
+        return
+    got = kin._broadcast_shapes(*shapes)
+    assert isinstance(got, torch.Size) and got == want
+
+
+def test_kinematics_does_not_import_sympy():
+    # torch.broadcast_shapes pulls in sympy (0.25-0.3 s per fresh process); the rig path must not.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np\n"
+        "from autorig.geometry import kinematics as kin\n"
+        "from autorig.skeleton import PARENTS\n"
+        "J = len(PARENTS); L = np.tile(np.eye(3), (2, J, 1, 1)); off = np.random.default_rng(0).normal(size=(J, 3))\n"
+        "G, p = kin.forward_kinematics(L, off, PARENTS)\n"
+        "b = kin.bind_joints_from_pose(p, G, PARENTS)\n"
+        "q = kin.posed_joints_from_rotations(G, b, PARENTS)\n"
+        "M = kin.lbs_matrices(G, q, b); w = np.full((2, 5, J), 1.0 / J)\n"
+        "kin.inverse_lbs(kin.lbs(np.zeros((2, 5, 3)), w, M), w, M)\n"
+        "assert 'sympy' not in sys.modules, 'sympy was imported'\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -31,6 +31,25 @@ __all__ = [
 ]
 
 
+def _broadcast_shapes(*shapes: Sequence[int]) -> torch.Size:
+    """The broadcast of batch shapes, as :func:`torch.broadcast_shapes` gives it.
+
+    Computed here because torch's own imports sympy (through its symbolic-shape
+    machinery) on first use, 0.25-0.3 s of every fresh ``autorig rig`` process.
+    Raises RuntimeError on incompatible shapes, as torch does.
+    """
+    ndim = max((len(s) for s in shapes), default=0)
+    out = [1] * ndim
+    for s in shapes:
+        for i, n in enumerate(s, start=ndim - len(s)):
+            n = int(n)
+            if n != 1:
+                if out[i] not in (1, n):
+                    raise RuntimeError(f"shapes {[tuple(t) for t in shapes]} cannot be broadcast together")
+                out[i] = n
+    return torch.Size(out)
+
+
 @dual
 def forward_kinematics(local_rot, offsets, parents: Sequence[int], root_pos=None):
     """BVH-style forward kinematics.
@@ -45,7 +64,7 @@ def forward_kinematics(local_rot, offsets, parents: Sequence[int], root_pos=None
         global_rot (..., J, 3, 3) and positions (..., J, 3).
     """
     par = parents_list(parents)
-    batch = torch.broadcast_shapes(local_rot.shape[:-3], offsets.shape[:-2])
+    batch = _broadcast_shapes(local_rot.shape[:-3], offsets.shape[:-2])
     J = local_rot.shape[-3]
     glob: list[torch.Tensor | None] = [None] * J
     pos: list[torch.Tensor | None] = [None] * J
@@ -109,7 +128,7 @@ def posed_joints_from_rotations(global_rot, bind_joints, parents: Sequence[int],
         (..., J, 3).
     """
     par = parents_list(parents)
-    batch = torch.broadcast_shapes(global_rot.shape[:-3], bind_joints.shape[:-2])
+    batch = _broadcast_shapes(global_rot.shape[:-3], bind_joints.shape[:-2])
     pos: list[torch.Tensor | None] = [None] * len(par)
     for j in topological_order(par):
         p = par[j]
@@ -135,7 +154,7 @@ def bind_joints_from_pose(posed_joints, global_rot, parents: Sequence[int]):
         (..., J, 3).
     """
     par = parents_list(parents)
-    batch = torch.broadcast_shapes(global_rot.shape[:-3], posed_joints.shape[:-2])
+    batch = _broadcast_shapes(global_rot.shape[:-3], posed_joints.shape[:-2])
     out: list[torch.Tensor | None] = [None] * len(par)
     for j in topological_order(par):
         p = par[j]
@@ -216,7 +235,7 @@ def inverse_lbs(posed_verts, weights, matrices):
     """
     A = blend_matrices(weights, matrices)
     rhs = (posed_verts - A[..., 3])[..., None]
-    batch = torch.broadcast_shapes(A.shape[:-2], rhs.shape[:-2])
+    batch = _broadcast_shapes(A.shape[:-2], rhs.shape[:-2])
     lin = A[..., :3].expand(batch + (3, 3))
     rhs = rhs.expand(batch + (3, 1))
     # Relative to the blend's scale (rotations blend to norms <= 1), a determinant this
