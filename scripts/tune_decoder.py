@@ -37,8 +37,9 @@ import numpy as np  # noqa: E402
 GRID = {"w_len": (1.0, 3.0, 10.0), "w_face": (0.0, 3.0, 10.0, 30.0), "w_overlap": (5.0,), "k": (4,)}
 #: the grid with --facing: FacingNet's weight against the knee/toe cue, and the side-keeping
 #: reward of the limb pairing (autorig/models/joint_decode.py), on a smaller grid of the others
-FACING_GRID = {"w_len": (1.0, 3.0), "w_face": (3.0, 10.0), "w_overlap": (5.0,), "k": (4,),
-               "w_facenet": (0.0, 1.0, 3.0, 10.0), "w_side": (0.0, 3.0, 10.0)}
+#: (w_face 10 beat 3 at every other setting in a first run of this grid) to keep the run short
+FACING_GRID = {"w_len": (1.0, 3.0), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,),
+               "w_facenet": (0.0, 1.0, 3.0), "w_side": (0.0, 3.0)}
 
 
 def main(argv=None) -> int:
