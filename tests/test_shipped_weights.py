@@ -7,7 +7,8 @@ fine-tuned on), posed with 4 poses of the anatomical random sampler at the confi
 from its test-split pose ids. Mocap is switched off (``HERMETIC_POSES``): the poses, and so
 the result, are the same on every machine, with or without ``../shared`` or Debian's BVH
 clips. Measured on exactly these poses with the shipped weights (model card): per pose
-0.029, 0.031, 0.051, 0.030, mean 0.035 (the previous release: 0.049). Broken or untrained
+0.029, 0.030, 0.041, 0.032, mean 0.033 (the release before: 0.035; the one before that: 0.049).
+Broken or untrained
 weights land far above the bound (random initialisation scores about 0.3 heights).
 """
 from __future__ import annotations
@@ -17,9 +18,9 @@ import pytest
 
 from conftest import HERMETIC_POSES, REPO_ROOT
 
-#: Measured mean MPJPE of the shipped weights on these 4 poses (0.035, model card), with margin;
-#: the previous release (0.049) fails it.
-MPJPE_BOUND = 0.045
+#: Measured mean MPJPE of the shipped weights on these 4 poses (0.033, model card), with margin;
+#: the release of two stages back (0.049) fails it.
+MPJPE_BOUND = 0.042
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +61,8 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
 
 
 #: Measured mean MPJPE of the shipped weights on the real character's 4 poses below (per pose
-#: 0.059, 0.039, 0.026, 0.033, mean 0.039; model card), with margin.
+#: 0.025, 0.094, 0.026, 0.037, mean 0.046; the release before: 0.059, 0.039, 0.026, 0.033, mean
+#: 0.039; model card), with margin.
 REAL_MPJPE_BOUND = 0.055
 
 
