@@ -1074,7 +1074,7 @@ class Models:
             else:
                 logits = self.jointnet(x)[-1]
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
-            facing = self.predict_facing(vals, vs) if dec.get("w_facenet") else None
+            facing = self.predict_facing(vals, vs) if (dec.get("w_facenet") or dec.get("w_side")) else None
         pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
                             dec, facing=facing)[0]
         return pos, conf.cpu().numpy()

@@ -141,3 +141,16 @@ def test_facing_is_ignored_with_zero_weight():
     a = _decode(logp, -fwd, w_face=10.0, w_facenet=0.0)
     b = _decode(logp, None, w_face=10.0)
     np.testing.assert_array_equal(a, b)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.booleans())
+def test_side_keeping_term_keeps_an_exact_decode_exact(yaw, flip_facing):
+    """The side-keeping reward reads only the left-right axis: with either sign of the facing
+    (and w_facenet 0, so the knee/toe cue names the sides) the figure decodes exactly."""
+    J = figure(yaw)
+    logp = heatmaps(J, symmetric=True)
+    fwd = _yaw(yaw) @ np.array([0.0, 0.0, 1.0])
+    got = _decode(logp, -fwd if flip_facing else fwd, w_side=10.0)
+    assert err_voxels(got, J).max() < 0.05
+
