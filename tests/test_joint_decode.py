@@ -207,3 +207,41 @@ def test_tta_logits_are_exactly_equivariant_for_any_network():
     with torch.no_grad():
         plain = net(x)[-1]
     assert (plain - base).abs().max() > 1e-3       # and it is not the plain output
+
+
+def _segment_mask(J: np.ndarray, radius_vox: float, blobs=()) -> np.ndarray:
+    """(32, 32, 32) bool: heatmap voxels within ``radius_vox`` voxels of a bone of ``J`` or of a blob centre."""
+    from autorig.skeleton import PARENTS
+
+    r = R // 2
+    g = np.stack(np.meshgrid(*[np.arange(r)] * 3, indexing="ij"), -1).reshape(-1, 3).astype(np.float64)
+    X = np.asarray(HS.grid_to_world(g))
+    d = np.full(len(X), np.inf)
+    for c, p in enumerate(PARENTS):
+        if p < 0:
+            continue
+        a, b = J[p], J[c]
+        t = np.clip(((X - a) @ (b - a)) / max(np.dot(b - a, b - a), 1e-12), 0, 1)
+        d = np.minimum(d, np.linalg.norm(X - (a + t[:, None] * (b - a)), axis=-1))
+    for c in blobs:
+        d = np.minimum(d, np.linalg.norm(X - c, axis=-1))
+    return (d < radius_vox * HS.voxel_size).reshape(r, r, r)
+
+
+def test_bone_outside_the_volume_costs_when_asked():
+    """A detached prop (a blob hanging below the elbow, at forearm length) holds a
+    slightly stronger left-hand peak: by bone length and score alone the hand goes there,
+    but the forearm would cross empty space; with ``w_out`` the hand stays on the arm."""
+    J = figure()
+    lh, lf = JOINT_INDEX["LeftHand"], JOINT_INDEX["LeftForeArm"]
+    forearm = np.linalg.norm(J[lh] - J[lf])
+    prop = J[lf] + forearm * np.array([0.0, -1.0, 0.0])     # below the elbow, off the body
+    mask = _segment_mask(J, 1.2, blobs=[prop])
+    assert mask[tuple(np.rint(np.asarray(HS.world_to_grid(prop[None]))[0]).astype(int))]
+    Js = J.copy()
+    Js[lh] = prop
+    logp = np.logaddexp(heatmaps(J), np.where(np.arange(22)[:, None, None, None] == lh, heatmaps(Js) + 0.5, -50.0))
+    plain = np.asarray(HS.grid_to_world(structured_decode(logp, mask, ORIGIN, VS, R, params())))
+    kept = np.asarray(HS.grid_to_world(structured_decode(logp, mask, ORIGIN, VS, R, params(w_out=10.0))))
+    assert err_voxels(plain, J)[lh] > 2.0          # the contrast: the prop wins without the term
+    assert err_voxels(kept, J).max() < 0.5

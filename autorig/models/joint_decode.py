@@ -64,6 +64,7 @@ class DecodeParams:
     w_face: float = 10.0
     w_facenet: float = 0.0           # weight of FacingNet's facing (0: knees and toes only)
     w_side: float = 0.0              # with a facing: reward for a limb pair that keeps to its two sides
+    w_out: float = 0.0               # cost of a bone by the share of it outside the volume
     overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
     limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
     std_floor: float = 0.12
@@ -177,7 +178,7 @@ def refine_peaks(logp: np.ndarray, idx: np.ndarray) -> np.ndarray:
 
 
 def _pair_cost(P: np.ndarray, C: np.ndarray, child: int, torso: float, prm: DecodeParams,
-               quantum: float) -> np.ndarray:
+               quantum: float, outside=None) -> np.ndarray:
     """Bone cost between every parent candidate and every child candidate.
 
     The length term is a Gaussian around the prior length whose width is the prior's
@@ -186,26 +187,36 @@ def _pair_cost(P: np.ndarray, C: np.ndarray, child: int, torso: float, prm: Deco
     to twice its length, and a purely relative (log) width would punish that without
     bound.
 
+    With ``outside`` (a function of (N, 3) world points -> (N,) bool) and ``prm.w_out``, a
+    bone also costs ``w_out`` times the share of 5 points along it that lie outside the
+    volume: a chain from the hips to an outstretched arm, or across a gap between two
+    limbs, leaves the mesh.
+
     Args:
         P: (Kp, 3), C: (Kc, 3) world positions; quantum: heatmap voxel size.
     Returns:
-        (Kp, Kc) cost (>= 0) of the bone length.
+        (Kp, Kc) cost (>= 0) of the bone.
     """
     d = C[None] - P[:, None]                               # (Kp, Kc, 3)
     L = np.linalg.norm(d, axis=-1)
     expect = max(torso, 1e-6) * float(np.exp(prm.log_ratio_mean[child]))
     width = max(float(prm.log_ratio_std[child]), prm.std_floor) * expect + quantum
     z = (L - expect) / width
-    return prm.w_len * 0.5 * z * z
+    cost = prm.w_len * 0.5 * z * z
+    if prm.w_out and outside is not None:
+        ts = np.linspace(0.1, 0.9, 5)
+        pts = P[:, None, None] + ts[None, None, :, None] * d[:, :, None]      # (Kp, Kc, 5, 3)
+        cost = cost + prm.w_out * outside(pts.reshape(-1, 3)).reshape(pts.shape[:-1]).mean(-1)
+    return cost
 
 
-def _spine(cand, score, torso, prm, q):
+def _spine(cand, score, torso, prm, q, outside=None):
     """Viterbi along Hips -> Head. Returns the chosen candidate per spine joint."""
     K = cand.shape[1]
     best = score[SPINE[0]].copy()
     back = []
     for a, b in zip(SPINE[:-1], SPINE[1:]):
-        tot = best[:, None] - _pair_cost(cand[a], cand[b], b, torso, prm, q) + score[b][None]
+        tot = best[:, None] - _pair_cost(cand[a], cand[b], b, torso, prm, q, outside) + score[b][None]
         back.append(tot.argmax(0))
         best = tot.max(0)
     ch = [int(best.argmax())]
@@ -216,7 +227,7 @@ def _spine(cand, score, torso, prm, q):
     return dict(zip(SPINE, ch))
 
 
-def _limb_chains(anchor_pos, cand, unary, child, torso, prm, q):
+def _limb_chains(anchor_pos, cand, unary, child, torso, prm, q, outside=None):
     """Every choice of one candidate per chain position, scored; the best ``limb_keep``.
 
     Args:
@@ -231,9 +242,9 @@ def _limb_chains(anchor_pos, cand, unary, child, torso, prm, q):
     for i in range(n):
         tot += unary[i][combos[:, i]]
         if i == 0:
-            tot -= _pair_cost(anchor_pos[None], cand[0], child[0], torso, prm, q)[0][combos[:, 0]]
+            tot -= _pair_cost(anchor_pos[None], cand[0], child[0], torso, prm, q, outside)[0][combos[:, 0]]
         else:
-            c = _pair_cost(cand[i - 1], cand[i], child[i], torso, prm, q)
+            c = _pair_cost(cand[i - 1], cand[i], child[i], torso, prm, q, outside)
             tot -= c[combos[:, i - 1], combos[:, i]]
     order = np.argsort(-tot)[: prm.limb_keep]
     return combos[order], tot[order]
@@ -282,8 +293,18 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
     cand = to_world(pk)
     torso = float(np.linalg.norm(cand[_TORSO[1], 0] - cand[_TORSO[0], 0]))
     q = float(hs.voxel_size)
+    outside = None
+    if prm.w_out and mask is not None and mask.any():
+        r = mask.shape[0]
+
+        def outside(x: np.ndarray) -> np.ndarray:
+            g = np.rint(np.asarray(hs.world_to_grid(x))).astype(np.int64)
+            inb = np.all((g >= 0) & (g < r), axis=-1)
+            res = np.ones(len(g), dtype=bool)
+            res[inb] = ~mask[g[inb, 0], g[inb, 1], g[inb, 2]]
+            return res
     out = np.zeros((NUM_JOINTS, 3), dtype=np.int64)
-    for j, c in _spine(cand, sc, torso, prm, q).items():
+    for j, c in _spine(cand, sc, torso, prm, q, outside).items():
         out[j] = pk[j, c]
     up = to_world(out[_TORSO[1]][None].astype(np.float64))[0] - to_world(out[_TORSO[0]][None].astype(np.float64))[0]
     up = up / max(np.linalg.norm(up), 1e-9)
@@ -318,7 +339,7 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         unary = np.where(valid, np.maximum(lab_l, lab_r), PAD)
         pw = to_world(pool)
         apos = to_world(out[anchor][None].astype(np.float64))[0]
-        combos, score = _limb_chains(apos, pw, unary, left, torso, prm, q)
+        combos, score = _limb_chains(apos, pw, unary, left, torso, prm, q, outside)
         pos = np.stack([pw[i][combos[:, i]] for i in range(len(left))], 1)         # (M, 4, 3)
         dist = np.linalg.norm(pos[:, None, :, None] - pos[None, :, None, :], axis=-1)
         clash = (dist < prm.overlap_voxels * q).sum((-1, -2))                      # (M, M)
