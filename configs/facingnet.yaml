@@ -44,5 +44,7 @@ profiles:
   cpu:
     model: {width: 8, hidden: 128}
   paper:
+    # not in the paper (FacingNet is this project's addition): the larger size for a GPU run,
+    # under the profile name the other networks use for theirs
     model: {width: 16, hidden: 256}
     train: {batch_size: 32, epochs: 20}
