@@ -1084,16 +1084,12 @@ class Models:
         """(1, R, R, R) SDF tensor -> (1, 3) FacingNet forward direction, or None without a FacingNet."""
         if self.facingnet is None:
             return None
-        import torch
+        from autorig.models.facingnet import facing_from_sdf
 
-        from autorig.models.facingnet import predict_facing
-        from autorig.models.jointnet import sdf_to_input
-
-        hp = self.facingnet.hparams
-        if int(hp["resolution"]) != int(vals.shape[-1]):
-            raise InputError(f"the SDF grid is {vals.shape[-1]}^3 but this FacingNet was trained at {hp['resolution']}^3")
-        x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
-        return predict_facing(self.facingnet, x)
+        try:
+            return facing_from_sdf(self.facingnet, vals, vs)
+        except ValueError as e:
+            raise InputError(str(e)) from None
 
     def predict_rotations(self, joints: np.ndarray, **_) -> np.ndarray:
         """Posed joints (22, 3) -> global rotations (22, 3, 3)."""

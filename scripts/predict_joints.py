@@ -88,7 +88,7 @@ def main(argv=None) -> int:
     facing_net = None
     if args.facing:
         from autorig.models import load_facingnet
-        from autorig.models.facingnet import predict_facing
+        from autorig.models.facingnet import facing_from_sdf
 
         facing_net = load_facingnet(args.facing)
     tta = bool(decode.get("tta")) if not (args.tta or args.no_tta) else bool(args.tta)
@@ -113,7 +113,8 @@ def main(argv=None) -> int:
             x = torch.from_numpy(b["input"])[None]
             with torch.inference_mode():
                 logits = tta_logits(model, x) if tta else model(x)[-1]
-                facing = None if facing_net is None else predict_facing(facing_net, x)
+                facing = (None if facing_net is None else
+                          facing_from_sdf(facing_net, torch.from_numpy(b["sdf"])[None], float(b["voxel_size"])))
             j = decode_joints(logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
                               np.array([float(b["voxel_size"])]), R, decode, facing=facing)[0]
             pred[i] = j

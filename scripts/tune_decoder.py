@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     facing_net = None
     if args.facing:
         from autorig.models import load_facingnet
-        from autorig.models.facingnet import predict_facing
+        from autorig.models.facingnet import facing_from_sdf
 
         facing_net = load_facingnet(args.facing)
     grid = FACING_GRID if facing_net is not None else GRID
@@ -101,7 +101,8 @@ def main(argv=None) -> int:
             x = torch.from_numpy(b["input"])[None]
             with torch.inference_mode():
                 logits = {False: model(x)[-1], True: tta_logits(model, x)}
-                facing = None if facing_net is None else predict_facing(facing_net, x)
+                facing = (None if facing_net is None else
+                          facing_from_sdf(facing_net, torch.from_numpy(b["sdf"])[None], float(b["voxel_size"])))
             cache.append((logits, facing, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
                           np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"]),
                           b["joint_mask"].astype(bool), KIND_NAMES[int(b["kind"])]))

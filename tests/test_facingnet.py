@@ -154,3 +154,20 @@ def test_side_keeping_term_keeps_an_exact_decode_exact(yaw, flip_facing):
     got = _decode(logp, -fwd if flip_facing else fwd, w_side=10.0)
     assert err_voxels(got, J).max() < 0.05
 
+
+
+def test_facing_from_raw_sdf_uses_the_nets_own_clip_and_resolution():
+    import pytest
+
+    from autorig.models.facingnet import facing_from_sdf
+    from autorig.models.jointnet import sdf_to_input
+
+    torch.manual_seed(1)
+    net = FacingNet(width=2, hidden=8, resolution=32, clip_voxels=4.0).eval()
+    sdf = 0.05 * torch.randn(1, 32, 32, 32)
+    want = predict_facing(net, sdf_to_input(sdf, torch.tensor([0.01]), 4.0)[:, None])
+    torch.testing.assert_close(facing_from_sdf(net, sdf, 0.01), want)
+    # JointNet's clip (8 voxels) would give another input, so another answer
+    assert not torch.allclose(predict_facing(net, sdf_to_input(sdf, torch.tensor([0.01]), 8.0)[:, None]), want)
+    with pytest.raises(ValueError, match="trained at 32"):
+        facing_from_sdf(net, torch.zeros(1, 16, 16, 16), 0.01)

@@ -130,6 +130,29 @@ def predict_facing(model: FacingNet, x: torch.Tensor, tta: bool = True) -> torch
     return acc / 8.0
 
 
+@torch.no_grad()
+def facing_from_sdf(model: FacingNet, sdf: torch.Tensor, voxel_size, tta: bool = True) -> torch.Tensor:
+    """:func:`predict_facing` of raw SDF grids, clipped as this FacingNet was trained (its own
+    ``clip_voxels``, which need not be JointNet's): the one entry point of the pipeline and the
+    scripts.
+
+    Args:
+        sdf: (B, R, R, R) signed distances in network units; voxel_size: scalar or (B,).
+    Returns:
+        (B, 3) as :func:`predict_facing`.
+    Raises:
+        ValueError when R is not the resolution the net was trained at.
+    """
+    from autorig.models.jointnet import sdf_to_input
+
+    hp = model.hparams
+    if int(hp["resolution"]) != int(sdf.shape[-1]):
+        raise ValueError(f"the SDF grid is {sdf.shape[-1]}^3 but this FacingNet was trained at {hp['resolution']}^3")
+    vs = torch.as_tensor(voxel_size, dtype=torch.float32).reshape(-1)
+    x = sdf_to_input(sdf, vs, float(hp.get("clip_voxels", 8.0)))[:, None]
+    return predict_facing(model, x, tta=tta)
+
+
 def facing_agreement(pred: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Signed agreement of predicted and true facing, in the plane perpendicular to ``up``:
     the cosine of the angle between them there (> 0: the sides would be named right).
