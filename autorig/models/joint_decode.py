@@ -314,12 +314,15 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
     # is preferred over one that crosses. A limb built from peaks of both sides crosses; with
     # the true facing given, such limbs kept 21% of real validation joints mirrored, 17% with
     # this term (w_side 10, the previous release's network).
-    side_axis = None
-    if facing is not None and prm.w_side:
+    # FacingNet's facing in the torso's plane; its length (the agreement of its test-time
+    # views, <= 1) is its confidence in the side vote below
+    f_perp = None
+    if facing is not None:
         f = np.asarray(facing, dtype=np.float64).reshape(3)
-        f = f - np.dot(f, up) * up
-        if np.linalg.norm(f) > 1e-6:
-            side_axis = np.cross(up, f / np.linalg.norm(f))
+        f_perp = f - np.dot(f, up) * up
+    side_axis = None
+    if f_perp is not None and prm.w_side and np.linalg.norm(f_perp) > 1e-6:
+        side_axis = np.cross(up, f_perp / np.linalg.norm(f_perp))
 
     pairs = {}
     for part, anchor in (("Arm", JOINT_INDEX["Spine2"]), ("Leg", JOINT_INDEX["Hips"])):
@@ -356,11 +359,7 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         pairs[part] = dict(left=left, right=right, A=pool[rows, combos[a]], B=pool[rows, combos[b]],
                            pa=pos[a], pb=pos[b], net=as_left - as_right)
     cue = _facing_cue(np.stack([pairs["Leg"]["pa"], pairs["Leg"]["pb"]]), up) / max(torso, 1e-9)
-    net_face = np.zeros(3)
-    if facing is not None and prm.w_facenet:
-        f = np.asarray(facing, dtype=np.float64).reshape(3)
-        # its length (the agreement of FacingNet's test-time views, <= 1) is its confidence
-        net_face = prm.w_facenet * (f - np.dot(f, up) * up)
+    net_face = prm.w_facenet * f_perp if f_perp is not None else np.zeros(3)
     # The side of a chain is read at its second joint: the upper arm for arms, the knee
     # for legs. The hip joints sit ~0.1 of height apart and the heatmaps place them
     # least well, so reading legs at the hips named them wrong in 19% of anny validation
