@@ -39,6 +39,7 @@ from typing import Iterator
 import numpy as np
 
 from autorig.errors import InputError
+from autorig.geometry.mesh_ops import weld
 from autorig.skeleton import BONES, JOINT_INDEX, JOINT_NAMES, PARENTS, SYMMETRIC_PAIRS
 
 # ----------------------------------------------------------------------------------
@@ -880,23 +881,6 @@ def decimate_staged(verts: np.ndarray, faces: np.ndarray, target: int) -> tuple[
                     raise
                 bound *= 2
     return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
-
-
-def weld(verts: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Merge vertices with identical coordinates.
-
-    Args:
-        verts: (V, 3); faces: (F, 3).
-    Returns:
-        base_verts (B, 3), base_faces (F, 3) and index (V,) with ``verts == base_verts[index]``
-        (no copy is made when nothing is shared).
-    """
-    v = np.asarray(verts)
-    uniq, index = np.unique(v, axis=0, return_inverse=True)
-    index = index.reshape(-1)
-    if len(uniq) == len(v):
-        return v, np.asarray(faces, dtype=np.int64), np.arange(len(v))
-    return uniq, index[np.asarray(faces, dtype=np.int64)], index
 
 
 def _mesh_stats(verts, faces, norm, up, work_v, work_f, base_v=None, base_f=None) -> MeshStats:

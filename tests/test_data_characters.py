@@ -283,3 +283,49 @@ def test_mixamo_layout_sparse_named_weights(tmp_path, body):
     (tmp_path / "bad.txt").write_text("0 Tail 1.0\n")
     with pytest.raises(ValueError, match="unknown joint"):
         read_layout_weights(tmp_path / "bad.txt", 3)
+
+
+# ------------------------------------------------------------------------- welding game meshes
+
+
+def test_weld_character_mesh_merges_split_seams_and_averages_their_weights():
+    import trimesh
+
+    from autorig.data.characters import weld_character_mesh
+
+    rng = np.random.default_rng(3)
+    box = trimesh.creation.box()
+    # flat-shaded: each face its own corners; a corner's copies carry slightly different weights
+    sv = box.vertices[box.faces.reshape(-1)]
+    sf = np.arange(len(sv)).reshape(-1, 3)
+    base_w = rng.random((len(box.vertices), 22)) ** 3
+    w = base_w[box.faces.reshape(-1)] + 0.01 * rng.random((len(sv), 22))
+    w /= w.sum(1, keepdims=True)
+    v, f, wv = weld_character_mesh(sv, sf, w)
+    assert len(v) == 8 and len(f) == len(sf)
+    np.testing.assert_allclose(v[f], sv[sf])                 # same triangles
+    np.testing.assert_allclose(wv.sum(1), 1.0)
+    for k in range(len(v)):                                  # each corner: the mean of its copies
+        copies = np.all(sv == v[k], axis=1)
+        np.testing.assert_allclose(wv[k], w[copies].mean(0) / w[copies].mean(0).sum(), atol=1e-12)
+    # a welded mesh comes back as it was
+    v2, f2, w2 = weld_character_mesh(v, f, wv)
+    assert v2 is v and w2 is wv
+
+
+def test_decimated_flat_shaded_game_character_keeps_its_feet(shared_data):
+    # The builder decimated this flat-shaded glTF (13,884 vertices, 6,872 faces) without
+    # welding it: its feet ended 0.18 of its height from any vertex, and the shards taught
+    # JointNet feet outside the mesh.
+    from scipy.spatial import cKDTree
+
+    from autorig.data.build import decimate_character
+    from autorig.data.characters import load_rigged_character
+
+    c = load_rigged_character(shared_data / "characters" / "quaternius_ultimate_modular_women" / "Witch.gltf")
+    v, f, w = decimate_character(c, 2000)
+    assert len(v) <= 2000
+    d, _ = cKDTree(v).query(c.rest_joints[~c.placed])
+    assert d.max() < 0.07, d.round(3)
+    feet = [J["LeftFoot"], J["RightFoot"]]
+    assert cKDTree(v).query(c.rest_joints[feet])[0].max() < 0.03

@@ -14,6 +14,7 @@ from autorig.geometry.mesh_ops import (
     mesh_edges,
     remove_unreferenced,
     transfer_weights,
+    weld,
 )
 
 SETTINGS = settings(max_examples=30, deadline=None)
@@ -88,6 +89,45 @@ def test_decimate_open_mesh():
     v, f = decimate(verts, faces, 1000)
     assert len(v) <= 1000
     np.testing.assert_allclose(v[:, 2], 0, atol=1e-9)
+
+
+def _flat_shaded(mesh):
+    """Every face with its own three vertices (a flat-shaded game export)."""
+    return mesh.vertices[mesh.faces.reshape(-1)], np.arange(3 * len(mesh.faces)).reshape(-1, 3)
+
+
+def test_weld_inverts_a_flat_shaded_split():
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    sv, sf = _flat_shaded(sphere)
+    v, f, index = weld(sv, sf)
+    assert len(v) == len(sphere.vertices) and len(f) == len(sf)
+    np.testing.assert_array_equal(v[index], sv)
+    np.testing.assert_array_equal(v[f], sv[sf])        # the same triangles, now sharing corners
+    assert len(mesh_edges(f)) == len(mesh_edges(sphere.faces))
+
+
+@pytest.mark.parametrize("target", [3000, 800])
+def test_decimate_keeps_the_shape_of_a_flat_shaded_body(target):
+    # A body of a thick torso and a thin leg, flat-shaded: to the quadric collapse every
+    # unwelded edge is a border, and the thin part used to vanish (a game character's feet
+    # ended 0.18 of its height from any vertex).
+    torso = trimesh.creation.capsule(height=0.6, radius=0.25, count=[40, 40])
+    leg = trimesh.creation.cylinder(radius=0.04, height=0.8, sections=24)
+    leg.apply_translation([0.1, 0, -0.7])
+    body = trimesh.util.concatenate([torso, leg])
+    sv, sf = _flat_shaded(body)
+    assert len(sv) > 3 * target
+    v, f = decimate(sv, sf, target)
+    assert len(v) <= target
+    # every part of the original surface keeps a vertex nearby, the foot end included
+    from scipy.spatial import cKDTree
+
+    d, _ = cKDTree(v).query(body.vertices)
+    assert d.max() < 0.08
+    foot = body.vertices[body.vertices[:, 2] < -1.05]
+    assert len(foot) and cKDTree(v).query(foot)[0].max() < 0.03
+    if len(np.unique(body.vertices, axis=0)) <= target:   # the welded copy fits: no collapse at all
+        assert len(v) == len(np.unique(body.vertices, axis=0))
 
 
 def test_remove_unreferenced():

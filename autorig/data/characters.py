@@ -685,6 +685,7 @@ def load_rigged_character(path: str | Path, char_id: str | None = None, licence:
     verts = np.asarray(c22.rest_verts, dtype=np.float64)
     faces = np.asarray(c22.faces, dtype=np.int64)
     weights = normalise_weights(np.asarray(c22.weights, dtype=np.float64))
+    verts, faces, weights = weld_character_mesh(verts, faces, weights)
     joints = np.asarray(c22.rest_joints, dtype=np.float64)
     jmap = c22.jmap
     missing = [n for n in JOINT_NAMES if not np.all(np.isfinite(joints[JOINT_INDEX[n]]))]
@@ -731,6 +732,28 @@ def load_rigged_character(path: str | Path, char_id: str | None = None, licence:
             "file": str(path),
         },
     )
+
+
+def weld_character_mesh(verts: np.ndarray, faces: np.ndarray, weights: np.ndarray):
+    """Merge coincident vertices of a skinned mesh, averaging their weights.
+
+    Why: game files split every UV seam and hard edge into separate vertices, which is
+    not the surface's topology; the inference pipeline welds its input, so training
+    characters are welded too (SkinNet's graph and the decimation then see one surface).
+
+    Args:
+        verts: (V, 3); faces: (F, 3); weights: (V, J) rows summing to 1.
+    Returns:
+        verts (B, 3), faces (F, 3) int64, weights (B, J).
+    """
+    from autorig.geometry.mesh_ops import weld
+
+    v, f, index = weld(verts, faces)
+    if len(v) == len(verts):
+        return verts, np.asarray(faces, dtype=np.int64), weights
+    w = np.zeros((len(v), weights.shape[1]))
+    np.add.at(w, index, weights)
+    return np.asarray(v, dtype=np.float64), f, normalise_weights(w)
 
 
 def _safe_id(s: str) -> str:

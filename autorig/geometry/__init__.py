@@ -20,7 +20,7 @@ from .kinematics import (
     local_to_global,
     posed_joints_from_rotations,
 )
-from .mesh_ops import closest_surface_points, decimate, knn_graph, mesh_edges, transfer_weights
+from .mesh_ops import closest_surface_points, decimate, knn_graph, mesh_edges, transfer_weights, weld
 from .normalize import Normalization, fit_normalization, up_axis_rotation
 from .rotations import (
     EULER_ORDERS,
