@@ -40,6 +40,10 @@ GRID = {"w_len": (1.0, 3.0, 10.0), "w_face": (0.0, 3.0, 10.0, 30.0), "w_overlap"
 #: (w_face 10 beat 3 at every other setting in a first run of this grid) to keep the run short
 FACING_GRID = {"w_len": (1.0, 3.0), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,),
                "w_facenet": (0.0, 1.0, 3.0), "w_side": (0.0, 3.0)}
+#: the grid with --facing --height: the joint-height prior's weight (autorig/models/joint_decode.py,
+#: ``height_prior``) on the facing settings the refine stage chose (w_len 3 beat 1 there)
+HEIGHT_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,),
+               "w_facenet": (1.0, 3.0), "w_side": (0.0, 3.0), "w_height": (0.0, 0.5, 1.0, 2.0)}
 
 
 def main(argv=None) -> int:
@@ -53,6 +57,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", required=True, help="where the tuned checkpoint is written")
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--facing", default=None, help="a FacingNet checkpoint whose facing the decoder may use")
+    ap.add_argument("--height", action="store_true",
+                    help="with --facing: tune the joint-height prior's weight (HEIGHT_GRID); a checkpoint "
+                         "without that prior gets it measured on the training split of --data")
+    ap.add_argument("--tta", choices=("both", "off", "on"), default="both",
+                    help="decoder settings with 8-view averaging off, on or both (on costs 8 forward passes)")
     args = ap.parse_args(argv)
 
     import torch
@@ -71,7 +80,11 @@ def main(argv=None) -> int:
         from autorig.models.facingnet import facing_from_sdf
 
         facing_net = load_facingnet(args.facing)
-    grid = FACING_GRID if facing_net is not None else GRID
+    if args.height and facing_net is None:
+        print("tune_decoder: error: --height needs --facing", file=sys.stderr)
+        return 1
+    grid = (HEIGHT_GRID if args.height else FACING_GRID) if facing_net is not None else GRID
+    ttas = {"both": (False, True), "off": (False,), "on": (True,)}[args.tta]
 
     def tune(path: str):
         """Best (val MPJPE, decode config, checkpoint state) for one checkpoint."""
@@ -87,6 +100,11 @@ def main(argv=None) -> int:
             # checkpoints from before the skeleton decoder: measure the prior as the trainer would
             base["prior"] = prior_from_shards(list_shards(args.data, "train"))
             print("no bone-length prior in the checkpoint: measured on the training split of --data")
+        elif args.height and not base["prior"].get("height_cost"):
+            # the checkpoint's own bone lengths stay; only the joint heights are measured
+            base["prior"] = {**base["prior"],
+                             "height_cost": prior_from_shards(list_shards(args.data, "train"))["height_cost"]}
+            print("no joint-height prior in the checkpoint: measured on the training split of --data")
 
         # -------------------------------------------------------------- heatmaps, once
         cache = []
@@ -100,7 +118,7 @@ def main(argv=None) -> int:
             b = ds[int(i)]
             x = torch.from_numpy(b["input"])[None]
             with torch.inference_mode():
-                logits = {False: model(x)[-1], True: tta_logits(model, x)}
+                logits = {t: (tta_logits(model, x) if t else model(x)[-1]) for t in ttas}
                 facing = (None if facing_net is None else
                           facing_from_sdf(facing_net, torch.from_numpy(b["sdf"])[None], float(b["voxel_size"])))
             cache.append((logits, facing, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
@@ -120,7 +138,7 @@ def main(argv=None) -> int:
         # -------------------------------------------------------------- grid
         sym = bool(state["config"].get("loss", {}).get("symmetric_pairs", False))
         settings = []
-        for tta in (False, True):
+        for tta in ttas:
             if not sym:   # argmax cannot name a symmetric net's sides
                 settings.append({**base, "method": "argmax", "tta": tta})
             for values in itertools.product(*grid.values()):

@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from autorig.models.joint_decode import (PAD, DecodeParams, bone_length_prior, decode_joints, heatmap_peaks,
+                                         height_prior,
                                          refine_peaks, structured_decode)
 from autorig.models.jointnet import gaussian_heatmaps, heatmap_spec, jointnet_loss, symmetrise_pairs
 from autorig.skeleton import FLIP_PERMUTATION, JOINT_INDEX, JOINT_NAMES, SYMMETRIC_PAIRS
@@ -245,3 +246,47 @@ def test_bone_outside_the_volume_costs_when_asked():
     kept = np.asarray(HS.grid_to_world(structured_decode(logp, mask, ORIGIN, VS, R, params(w_out=10.0))))
     assert err_voxels(plain, J)[lh] > 2.0          # the contrast: the prop wins without the term
     assert err_voxels(kept, J).max() < 0.5
+
+
+# ------------------------------------------------------------------------------ height prior
+
+
+def test_height_prior_is_zero_at_each_joints_usual_height_and_pools_sides_and_kinds():
+    rng = np.random.default_rng(0)
+    J = figure()
+    # kind "a": 50 poses of the figure; kind "b": 5 poses with the left hand raised over the head
+    poses = np.repeat(J[None], 55, 0)
+    poses[..., [0, 2]] += rng.normal(0, 0.005, (55, 22, 2))
+    poses[50:, JOINT_INDEX["LeftHand"], 1] = 0.95
+    verts = [np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])] * 55
+    kinds = ["a"] * 50 + ["b"] * 5
+    c = height_prior(poses, verts, kinds, bins=20, eps=1e-3)
+    assert c.shape == (22, 20) and (c >= 0).all()
+    assert np.allclose(c.min(1), 0.0)
+    hips = JOINT_INDEX["Hips"]
+    assert c[hips, int(0.45 * 20)] == 0.0 and c[hips, 19] > 6.0        # never seen at the top
+    np.testing.assert_allclose(c, c[list(FLIP_PERMUTATION)])          # sides pooled
+    lh = JOINT_INDEX["LeftHand"]
+    # each kind weighs the same: kind b's 5 raised left hands are half the left hand's vote and
+    # a quarter once the sides are pooled, so p(top) / p(usual) = 1/3 (by pose count: 1/21)
+    assert abs(c[lh, 19] - np.log(3.0)) < 0.01 and c[lh, int(0.70 * 20)] == 0.0
+
+
+def test_height_term_keeps_the_hips_out_of_the_head():
+    """A stray Hips peak in the head, a little stronger than the true one (what a big-headed
+    game character makes the network do); with the bone-length prior off, only the height
+    term can tell."""
+    J = figure()
+    hips = JOINT_INDEX["Hips"]
+    stray = J[JOINT_INDEX["Head"]] + np.array([0.0, 0.06, 0.0])
+    logp = heatmaps(J)
+    bump = heatmaps(np.repeat(stray[None], 22, 0))[hips] + 0.5
+    logp[hips] = np.maximum(logp[hips], bump)
+    table = height_prior(J[None], [np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])])
+    off = decode(logp, params(w_len=0.0, height_cost=table))
+    assert err_voxels(off, J)[hips] > 5.0                               # the contrast
+    np.testing.assert_allclose(off, decode(logp, params(w_len=0.0)))      # zero weight: as before
+    on = decode(logp, params(w_len=0.0, w_height=1.0, height_cost=table))
+    assert err_voxels(on, J)[hips] < 0.05
+    q = DecodeParams.from_dict(params(w_height=1.0, height_cost=table).to_dict())
+    np.testing.assert_allclose(q.height_cost, table, atol=1e-4)

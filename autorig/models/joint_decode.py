@@ -11,7 +11,9 @@ So the decoder keeps the ``k`` strongest local maxima of every heatmap and picks
 per joint so that the skeleton as a whole is plausible (a pictorial-structures
 choice over the kinematic tree):
 
-- unary: the heatmap's log-probability at the peak;
+- unary: the heatmap's log-probability at the peak, less (``w_height``) how rarely that
+  joint sits at the peak's height between the posed mesh's lowest and highest point
+  (:func:`height_prior`, measured on the training poses);
 - every bone length is compared with the training characters' bone length relative
   to the torso (Hips -> Neck, whose joints the heatmaps find well), with a tolerance
   of the prior's spread plus one heatmap voxel;
@@ -65,24 +67,31 @@ class DecodeParams:
     w_facenet: float = 0.0           # weight of FacingNet's facing (0: knees and toes only)
     w_side: float = 0.0              # with a facing: reward for a limb pair that keeps to its two sides
     w_out: float = 0.0               # cost of a bone by the share of it outside the volume
+    w_height: float = 0.0            # cost of a peak by how rarely its joint sits at that height
     overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
     limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
     std_floor: float = 0.12
     log_ratio_mean: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS))
     log_ratio_std: np.ndarray = field(default_factory=lambda: np.ones(NUM_JOINTS))
+    #: (22, B) cost of each joint at B equal bins of normalised height in the posed mesh
+    #: (:func:`height_prior`); empty: no height term
+    height_cost: np.ndarray = field(default_factory=lambda: np.zeros((NUM_JOINTS, 0)))
 
     def to_dict(self) -> dict:
         d = dict(self.__dict__)
         d["log_ratio_mean"] = [float(x) for x in np.asarray(self.log_ratio_mean)]
         d["log_ratio_std"] = [float(x) for x in np.asarray(self.log_ratio_std)]
+        d["height_cost"] = [[round(float(x), 4) for x in row] for row in np.asarray(self.height_cost)]
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "DecodeParams":
         d = dict(d)
-        for key in ("log_ratio_mean", "log_ratio_std"):
+        for key in ("log_ratio_mean", "log_ratio_std", "height_cost"):
             if key in d:
                 d[key] = np.asarray(d[key], dtype=np.float64)
+        if "height_cost" in d and d["height_cost"].size == 0:
+            d["height_cost"] = np.zeros((NUM_JOINTS, 0))
         return cls(**{k: v for k, v in d.items() if k in cls.__dataclass_fields__})
 
 
@@ -105,16 +114,78 @@ def bone_length_prior(rest_joints) -> tuple[np.ndarray, np.ndarray]:
 
 
 def prior_from_shards(shards) -> dict:
-    """The bone-length prior of a dataset split, as stored in a config's ``decode.prior``.
+    """The decoder's priors from a dataset split, as stored in a config's ``decode.prior``:
+    bone lengths (bind pose) and joint heights (posed, :func:`height_prior`).
 
     Args:
-        shards: dataset shard paths (each holds its character's ``rest_joints``).
+        shards: dataset shard paths (each holds its character's ``rest_joints``, posed
+            ``joints`` and ``verts``, and ``source_kind``).
     """
     from autorig.data.dataset import load_shard
 
-    mu, sd = bone_length_prior([load_shard(p, ["rest_joints"])["rest_joints"] for p in shards])
+    rest, posed, extents, kinds = [], [], [], []
+    for p in shards:
+        d = load_shard(p, ["rest_joints", "joints", "verts", "source_kind"])
+        rest.append(d["rest_joints"])
+        posed.append(np.asarray(d["joints"], dtype=np.float64))
+        y = np.asarray(d["verts"])[..., 1]
+        # only the Y extent of each posed mesh enters the height prior
+        extents += [np.array([[0.0, lo, 0.0], [0.0, hi, 0.0]]) for lo, hi in zip(y.min(1), y.max(1))]
+        kinds += [str(d.get("source_kind", ""))] * len(d["joints"])
+    mu, sd = bone_length_prior(rest)
+    hc = height_prior(np.concatenate(posed), extents, kinds)
     return {"log_ratio_mean": [round(float(x), 6) for x in mu],
-            "log_ratio_std": [round(float(x), 6) for x in sd]}
+            "log_ratio_std": [round(float(x), 6) for x in sd],
+            "height_cost": [[round(float(x), 4) for x in row] for row in hc]}
+
+
+def height_prior(posed_joints, posed_verts, kinds=None, bins: int = 20, eps: float = 1e-3) -> np.ndarray:
+    """Cost of each joint at each normalised height of the posed mesh.
+
+    Why: on stylised bodies the heatmaps also fire in the wrong part of the body (the hips
+    and legs inside a big head, feet at the top of a helmet); the bone-length prior cannot
+    see that a whole chain sits upside down, but where a joint sits between the mesh's
+    lowest and highest point is nearly the same across training poses (toes in the lowest
+    tenth in ~73% of them, the hips never above 0.65).
+
+    Args:
+        posed_joints: (N, 22, 3) ground-truth joints of N training poses, Y up.
+        posed_verts: sequence of N (V_i, 3) posed meshes (their Y extent normalises).
+        kinds: (N,) labels (anny, real, ...): each kind weighs the same whatever its pose
+            count; None: one kind.
+        bins: equal bins of normalised height in [0, 1].
+        eps: probability floor (the largest cost is about ``-log(eps)``).
+    Returns:
+        (22, bins) ``-log((p + eps) / (max p + eps))`` per joint (0 at its most common
+        height), left and right joints pooled (the decoder names the sides later).
+    """
+    from autorig.skeleton import FLIP_PERMUTATION
+
+    J = np.asarray(posed_joints, dtype=np.float64)
+    t = np.empty(J.shape[:2])
+    for i, v in enumerate(posed_verts):
+        lo, hi = float(np.min(v[:, 1])), float(np.max(v[:, 1]))
+        t[i] = (J[i, :, 1] - lo) / max(hi - lo, 1e-9)
+    b = np.clip((t * bins).astype(np.int64), 0, bins - 1)
+    kinds = np.zeros(len(J), dtype=np.int64) if kinds is None else np.unique(np.asarray(kinds), return_inverse=True)[1]
+    p = np.zeros((NUM_JOINTS, bins))
+    for k in np.unique(kinds):
+        h = np.stack([np.bincount(b[kinds == k, j], minlength=bins) for j in range(NUM_JOINTS)]).astype(np.float64)
+        p += h / h.sum(1, keepdims=True)
+    p = p / p.sum(1, keepdims=True)
+    p = 0.5 * (p + p[list(FLIP_PERMUTATION)])
+    return -np.log((p + eps) / (p.max(1, keepdims=True) + eps))
+
+
+def height_cost_of(prm: "DecodeParams", joint: int, world: np.ndarray, y_range: tuple[float, float]) -> np.ndarray:
+    """``w_height`` times the height prior of ``joint`` at world points (..., 3) -> (...,)."""
+    tab = np.asarray(prm.height_cost)
+    if not prm.w_height or tab.size == 0:
+        return np.zeros(world.shape[:-1])
+    lo, hi = y_range
+    t = (world[..., 1] - lo) / max(hi - lo, 1e-9)
+    b = np.clip((t * tab.shape[1]).astype(np.int64), 0, tab.shape[1] - 1)
+    return prm.w_height * tab[joint][b]
 
 
 def heatmap_peaks(logp: np.ndarray, mask: np.ndarray | None, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -291,8 +362,16 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
     pk, sc = heatmap_peaks(logp, mask, prm.k)
     to_world = lambda g: np.asarray(hs.grid_to_world(g.reshape(-1, 3).astype(np.float64))).reshape(g.shape)
     cand = to_world(pk)
-    torso = float(np.linalg.norm(cand[_TORSO[1], 0] - cand[_TORSO[0], 0]))
     q = float(hs.voxel_size)
+    y_range = (0.0, 1.0)
+    if prm.w_height and np.asarray(prm.height_cost).size:
+        occ = mask if mask is not None and mask.any() else np.ones(logp.shape[1:], dtype=bool)
+        ys = np.nonzero(occ.any((0, 2)))[0]
+        yc = hs.axis_centres()[1]
+        y_range = (float(yc[ys.min()] - q / 2), float(yc[ys.max()] + q / 2))
+        sc = np.where(sc > PAD, sc - np.stack([height_cost_of(prm, j, cand[j], y_range) for j in range(NUM_JOINTS)]),
+                      sc)
+    torso = float(np.linalg.norm(cand[_TORSO[1], 0] - cand[_TORSO[0], 0]))
     outside = None
     if prm.w_out and mask is not None and mask.any():
         r = mask.shape[0]
@@ -339,8 +418,9 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
             pool[i, len(u):] = u[0]
         lab_l = np.stack([logp[j][tuple(pool[i].T)] for i, j in enumerate(left)])  # (4, C)
         lab_r = np.stack([logp[j][tuple(pool[i].T)] for i, j in enumerate(right)])
-        unary = np.where(valid, np.maximum(lab_l, lab_r), PAD)
         pw = to_world(pool)
+        unary = np.where(valid, np.maximum(lab_l, lab_r)
+                         - np.stack([height_cost_of(prm, j, pw[i], y_range) for i, j in enumerate(left)]), PAD)
         apos = to_world(out[anchor][None].astype(np.float64))[0]
         combos, score = _limb_chains(apos, pw, unary, left, torso, prm, q, outside)
         pos = np.stack([pw[i][combos[:, i]] for i in range(len(left))], 1)         # (M, 4, 3)
