@@ -112,14 +112,19 @@ def test_joints_inside_the_posed_mesh(tiny_dataset):
     for path in _shards(tiny_dataset):
         d = load_shard(path)
         R = d["sdf"].shape[-1]
+        own = 0
         for p in range(d["verts"].shape[0]):
             grid = SDFGrid(values=d["sdf"][p].astype(np.float32),
                            spec=GridSpec(origin=d["grid_origin"][p], voxel_size=float(d["voxel_size"][p]),
                                          resolution=R))
             vox = np.asarray(grid.sample(d["joints"][p].astype(np.float64))) / float(d["voxel_size"][p])
             inside += int((vox < 0).sum())
+            own += int((vox < 0).sum())
             near += int((vox < 0.25).sum())
             total += vox.size
+        # the builder's own count of it, in the shard's summary
+        summary = json.loads((tiny_dataset / ".summaries" / f"{path.stem}.json").read_text())
+        assert summary["joints_inside"] == pytest.approx(own / d["joints"][:, :, 0].size, abs=1e-4)
     assert total == 18 * NUM_JOINTS
     # Toe, hand and forearm joints lie on the surface of parts 1-2 voxels thick, so some sample a
     # hair outside (measured: 373/396 strictly inside, all but one within 0.1 voxel); a misplaced
@@ -308,6 +313,23 @@ def test_rigged_source_builds_with_placed_toes(shared_data, tmp_path):
     assert shard["verts"].shape[0] == 2 and shard["rest_verts"].shape[0] <= 800
     np.testing.assert_allclose(shard["weights"].sum(1), 1.0, atol=1e-5)
     assert summary["licence"] == "CC0-1.0" and summary["source"] == "rigged:Female_Casual.fbx"
+
+
+def test_flat_shaded_game_character_keeps_its_joints_inside_when_decimated_hard(shared_data):
+    """A flat-shaded glTF (Ultimate Modular Women Witch, 13,884 vertices for 6,872 faces)
+    decimated to 800 vertices on a 24^3 grid: built unwelded, none of its ground-truth joints
+    was inside its posed mesh (measured 0.0: the limbs collapsed); welded, 0.525 are (thin
+    forearms and toes of an 800-vertex mesh sample outside a coarse grid)."""
+    from autorig.data.build import MIN_JOINTS_INSIDE, CharacterTask, _init_worker, build_character
+
+    cfg = _small_cfg()
+    _init_worker(cfg)
+    path = shared_data / "characters" / "quaternius_ultimate_modular_women" / "Witch.gltf"
+    task = CharacterTask(index=0, id="rig_Witch", kind="rigged", split="train", stylise=False,
+                         path=str(path), licence="CC0-1.0")
+    shard, summary = build_character(task, cfg)
+    assert shard["rest_verts"].shape[0] <= 800
+    assert summary["joints_inside"] >= MIN_JOINTS_INSIDE, summary["joints_inside"]
 
 
 def test_rigged_folder_plan_keeps_copies_in_one_split(shared_data):

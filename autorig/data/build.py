@@ -799,6 +799,8 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         "norm_offset": np.zeros((P, 3), np.float32),
     }
     clips, frames = [], []
+    keep = ~placed_mask(char)
+    inside = []
     for p, (clip_id, frame, local_rot) in enumerate(samples):
         t0 = time.perf_counter()
         Rw = world_rotation(rng_pose, pcfg)
@@ -818,6 +820,7 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         t0 = time.perf_counter()
         bd = bone_distances(vn, sdf, jn)
         timings["geodesic"] += time.perf_counter() - t0
+        inside.append(np.asarray(sdf.sample(jn[keep])) < 0)
 
         out["verts"][p] = vn
         out["joints"][p] = jn
@@ -860,6 +863,9 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         "poses": P,
         "vertices": int(V),
         "full_vertices": int(char.num_vertices),
+        # share of the (unplaced) ground-truth joints strictly inside their posed mesh: a
+        # shard far below the others has a mesh that lost parts (see MIN_JOINTS_INSIDE)
+        "joints_inside": round(float(np.mean(np.concatenate(inside))) if inside else 1.0, 4),
         "clips": sorted(set(clips)),
         "meta": _jsonable(char.meta),
         "timings": timings,
@@ -996,7 +1002,18 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
         bar.close()
     wall = time.perf_counter() - t_start
     manifest = write_manifest(cfg, out_dir, tasks, results, wall, workers)
+    if manifest["low_joints_inside"] and progress:
+        low = ", ".join(f"{k} {v:.2f}" for k, v in sorted(manifest["low_joints_inside"].items()))
+        print(f"build: shards whose ground-truth joints are mostly outside their posed mesh "
+              f"(share inside < {MIN_JOINTS_INSIDE}): {low}", file=sys.stderr)
     return manifest
+
+
+#: shards whose ground-truth joints lie inside their posed mesh less often than this are listed in
+#: the manifest (``low_joints_inside``) and reported by the build: with the welding fix the
+#: game characters of ../shared have 0.49-1.0 (the thin-limbed fruit mascots lowest), before it
+#: some flat-shaded ones had 0.01-0.35
+MIN_JOINTS_INSIDE = 0.4
 
 
 def write_manifest(cfg: dict, out_dir: Path, tasks: list[CharacterTask], new_results: list[dict],
@@ -1083,6 +1100,8 @@ def write_manifest(cfg: dict, out_dir: Path, tasks: list[CharacterTask], new_res
         "splits": {s: {"characters": sorted(x["id"] for x in summaries if x["split"] == s),
                        "clips": sorted(clips[s])} for s in SPLITS},
         "placed_joints": placed,
+        "low_joints_inside": {s["id"]: s["joints_inside"] for s in summaries
+                              if s.get("joints_inside", 1.0) < MIN_JOINTS_INSIDE},
         "failed": errors,
         "content_hash": content_hash(out_dir),
         "timings": {
