@@ -14,10 +14,10 @@
 #      RotNet fine-tuned on them (augment.predictions), and the export into autorig/weights/;
 #   4. weld: JointNet fine-tuned further from stage 3 on cpu_real rebuilt with the welding
 #      builder (stages 2-3 of the shipped weights saw game meshes decimated unwelded, legs
-#      lost; a fresh build has the fix from the start) and SkinNet fine-tuned from stage 2 beside
-#      it, the decoder tuned again with the joint-height prior (stage 3's network a candidate),
-#      RotNet fine-tuned from stage 3 on the new network's predictions, and the export
-#      (FacingNet from stage 3).
+#      lost; a fresh build has the fix from the start), beside it SkinNet (from stage 2) and
+#      FacingNet (from stage 3) fine-tuned on the same data, the decoder tuned again with the
+#      joint-height prior (stage 3's network a candidate), RotNet fine-tuned from stage 3 on
+#      the new network's predictions, and the export.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
@@ -112,22 +112,25 @@ if [[ " $STAGES " == *" weld "* ]]; then
   # a folder built before the welding builder must be rebuilt: move its rig_* shards (and
   # .summaries/rig_*.json) away first; anny shards are unchanged by the fix
   python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" "${LIMIT_ARG[@]}"
-  python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R4/skinnet") \
-    data.root="$DATA" out_dir="$R4/skinnet" threads="$THREADS" train.epochs=2 train.lr=1.5e-3 \
-    train.init_from="$FT/skinnet/best.pt" train.val_every_steps=500 &
+  ( python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R4/skinnet") \
+      data.root="$DATA" out_dir="$R4/skinnet" threads="$THREADS" train.epochs=2 train.lr=1.5e-3 \
+      train.init_from="$FT/skinnet/best.pt" train.val_every_steps=500
+    python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R4/facingnet") \
+      data.root="$DATA" out_dir="$R4/facingnet" threads="$THREADS" train.epochs=4 train.lr=5.0e-4 \
+      train.init_from="$R3/facingnet/best.pt" train.val_every_steps=250 ) &
   sk=$!
   python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R4/jointnet") \
     data.root="$DATA" out_dir="$R4/jointnet" threads="$THREADS" train.epochs=4 train.lr=7.0e-4 \
     train.init_from="$R3/jointnet/tuned.pt" train.val_every_steps=1000 train.val_max_batches=40
   wait "$sk"
   python scripts/tune_decoder.py --checkpoint "$R4/jointnet/best.pt" "$R4/jointnet/last.pt" \
-    "$R3/jointnet/tuned.pt" --facing "$R3/facingnet/best.pt" --height --tta off --data "$DATA" \
+    "$R3/jointnet/tuned.pt" --facing "$R4/facingnet/best.pt" --height --tta off --data "$DATA" \
     --samples 64 --out "$R4/jointnet/tuned.pt"
-  python scripts/predict_joints.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$R3/facingnet/best.pt" \
+  python scripts/predict_joints.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$R4/facingnet/best.pt" \
     --data "$DATA" --split train --no-tta --out "$R4/pred_train.npz" --threads "$THREADS"
   python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R4/rotnet") \
     data.root="$DATA" out_dir="$R4/rotnet" threads="$THREADS" train.epochs=60 \
     train.init_from="$R3/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R4/pred_train.npz"
   python scripts/export_weights.py --jointnet "$R4/jointnet/tuned.pt" --rotnet "$R4/rotnet/best.pt" \
-    --skinnet "$R4/skinnet/best.pt" --facingnet "$R3/facingnet/best.pt" --out autorig/weights
+    --skinnet "$R4/skinnet/best.pt" --facingnet "$R4/facingnet/best.pt" --out autorig/weights
 fi
