@@ -145,8 +145,8 @@ def height_prior(posed_joints, posed_verts, kinds=None, bins: int = 20, eps: flo
     Why: on stylised bodies the heatmaps also fire in the wrong part of the body (the hips
     and legs inside a big head, feet at the top of a helmet); the bone-length prior cannot
     see that a whole chain sits upside down, but where a joint sits between the mesh's
-    lowest and highest point is nearly the same across training poses (toes in the lowest
-    tenth in ~73% of them, the hips never above 0.65).
+    lowest and highest point varies little across training poses (on cpu_real's: toes in
+    the lowest tenth in 86% of them, the hips above 0.6 in 4% of anny and 1% of real poses).
 
     Args:
         posed_joints: (N, 22, 3) ground-truth joints of N training poses, Y up.
