@@ -433,6 +433,45 @@ def test_tune_decoder_reports_kinds(tmp_path, capsys):
                                                           + m["val/real/mpjpe_tuned_decoder"]) / 2)
 
 
+def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
+    import importlib.util
+
+    from autorig.models.facingnet import FacingNet
+    from autorig.models.jointnet import JointNet
+    from autorig.train.checkpoint import load_checkpoint, make_state, save_checkpoint
+
+    root = _kind_dataset(tmp_path / "ds", resolution=16)
+    torch.manual_seed(0)
+    jn = JointNet(resolution=16, channels=4, stacks=1, depth=1, blocks=1, norm="group", sigma=2.0)
+    ck = tmp_path / "jn.pt"
+    # a skeleton-decoding checkpoint whose prior predates the height term (bone lengths only)
+    save_checkpoint(ck, make_state(net="jointnet", model=jn, step=1, epoch=0, config={
+        "net": "jointnet", "model": dict(jn.hparams), "loss": {"symmetric_pairs": True},
+        "decode": {"method": "skeleton", "prior": {"log_ratio_mean": [0.0] * NUM_JOINTS,
+                                                   "log_ratio_std": [1.0] * NUM_JOINTS}}}))
+    fn = FacingNet(width=2, hidden=8, resolution=16)
+    fck = tmp_path / "fn.pt"
+    save_checkpoint(fck, make_state(net="facingnet", model=fn, step=1, epoch=0,
+                                    config={"net": "facingnet", "model": dict(fn.hparams)}))
+    spec = importlib.util.spec_from_file_location("tune_decoder", REPO / "scripts" / "tune_decoder.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "t.pt"
+    assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(out),
+                     "--height"]) == 1                                   # needs --facing
+    assert "needs --facing" in capsys.readouterr().err
+    assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(out),
+                     "--facing", str(fck), "--height", "--tta", "off"]) == 0
+    text = capsys.readouterr().out
+    assert "no joint-height prior in the checkpoint" in text
+    assert sum("'w_height'" in line for line in text.splitlines()) == 16   # HEIGHT_GRID, one view
+    dec = load_checkpoint(out)["config"]["decode"]
+    assert dec["tta"] is False and dec["w_height"] in mod.HEIGHT_GRID["w_height"]
+    cost = np.asarray(dec["prior"]["height_cost"])
+    assert cost.shape == (NUM_JOINTS, 20) and (cost >= 0).all() and np.allclose(cost.min(1), 0.0)
+    assert dec["prior"]["log_ratio_std"] == [1.0] * NUM_JOINTS           # the bone prior is kept
+
+
 # ------------------------------------------------------------------------------------ evaluation
 
 
