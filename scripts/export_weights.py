@@ -17,7 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 KEEP = ("format", "net", "model", "step", "epoch", "config", "git_revision", "data_manifest_hash",
-        "best_metric", "metrics", "tuned_from")
+        "best_metric", "metrics", "tuned_from", "tuned_data_manifest_hash")
 
 
 def main(argv=None) -> int:

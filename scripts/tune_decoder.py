@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     from autorig.models import load_model
     from autorig.models.joint_decode import decode_joints, prior_from_shards
     from autorig.models.jointnet import tta_logits
-    from autorig.train.checkpoint import load_checkpoint, save_checkpoint
+    from autorig.train.checkpoint import load_checkpoint, manifest_hash, save_checkpoint
     from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards
 
     torch.set_num_threads(args.threads)
@@ -166,6 +166,9 @@ def main(argv=None) -> int:
     for k, v in means.items():
         state["metrics"][f"val/{k}/mpjpe_tuned_decoder"] = v
     state["tuned_from"] = str(path)
+    # the decoder's numbers (and a height prior it measured) come from this data, which may not be
+    # the network's training data (data_manifest_hash)
+    state["tuned_data_manifest_hash"] = manifest_hash(args.data)
     out = save_checkpoint(args.out, state)
     print(f"chose {path}: {best_m:.4f} (mean over source kinds: "
           + ", ".join(f"{k} {v:.4f}" for k, v in means.items()) + f") on {n} {args.split} poses -> {out}")

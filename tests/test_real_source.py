@@ -465,7 +465,9 @@ def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "no joint-height prior in the checkpoint" in text
     assert sum("'w_height'" in line for line in text.splitlines()) == 16   # HEIGHT_GRID, one view
-    dec = load_checkpoint(out)["config"]["decode"]
+    state = load_checkpoint(out)
+    assert state["tuned_data_manifest_hash"] == "kinds"
+    dec = state["config"]["decode"]
     assert dec["tta"] is False and dec["w_height"] in mod.HEIGHT_GRID["w_height"]
     cost = np.asarray(dec["prior"]["height_cost"])
     assert cost.shape == (NUM_JOINTS, 20) and (cost >= 0).all() and np.allclose(cost.min(1), 0.0)
