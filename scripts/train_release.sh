@@ -16,8 +16,8 @@
 #      builder (stages 2-3 of the shipped weights saw game meshes decimated unwelded, legs
 #      lost; a fresh build has the fix from the start), beside it SkinNet (from stage 2) and
 #      FacingNet (from stage 3) fine-tuned on the same data, the decoder tuned again with the
-#      joint-height prior (stage 3's network a candidate), RotNet fine-tuned from stage 3 on
-#      the new network's predictions, and the export.
+#      joint-height prior with either FacingNet (stage 3's JointNet and FacingNet candidates), RotNet
+#      fine-tuned from stage 3 on the chosen network's predictions, and the export.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
@@ -123,14 +123,25 @@ if [[ " $STAGES " == *" weld "* ]]; then
     data.root="$DATA" out_dir="$R4/jointnet" threads="$THREADS" train.epochs=4 train.lr=7.0e-4 \
     train.init_from="$R3/jointnet/tuned.pt" train.val_every_steps=1000 train.val_max_batches=40
   wait "$sk"
-  python scripts/tune_decoder.py --checkpoint "$R4/jointnet/best.pt" "$R4/jointnet/last.pt" \
-    "$R3/jointnet/tuned.pt" --facing "$R4/facingnet/best.pt" --height --tta off --data "$DATA" \
-    --samples 64 --out "$R4/jointnet/tuned.pt"
-  python scripts/predict_joints.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$R4/facingnet/best.pt" \
+  # the decoder is tuned with each FacingNet (stage 3's and this stage's); the lower validation
+  # MPJPE picks the JointNet checkpoint, its decoder and the FacingNet shipped beside it
+  for fn in refine weld; do
+    FNCK="$R3/facingnet/best.pt"; [ "$fn" = weld ] && FNCK="$R4/facingnet/best.pt"
+    python scripts/tune_decoder.py --checkpoint "$R4/jointnet/best.pt" "$R4/jointnet/last.pt" \
+      "$R3/jointnet/tuned.pt" --facing "$FNCK" --height --tta off --data "$DATA" \
+      --samples 64 --out "$R4/jointnet/tuned_$fn.pt" | tee "$R4/tune_$fn.log"
+  done
+  best_of() { sed -n 's/^chose .*: \([0-9.]*\) (mean over.*/\1/p' "$1"; }
+  if python -c "import sys; sys.exit(0 if float('$(best_of "$R4/tune_refine.log")') <= float('$(best_of "$R4/tune_weld.log")') else 1)"; then
+    cp "$R4/jointnet/tuned_refine.pt" "$R4/jointnet/tuned.pt"; FN="$R3/facingnet/best.pt"
+  else
+    cp "$R4/jointnet/tuned_weld.pt" "$R4/jointnet/tuned.pt"; FN="$R4/facingnet/best.pt"
+  fi
+  python scripts/predict_joints.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$FN" \
     --data "$DATA" --split train --no-tta --out "$R4/pred_train.npz" --threads "$THREADS"
   python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R4/rotnet") \
     data.root="$DATA" out_dir="$R4/rotnet" threads="$THREADS" train.epochs=60 \
     train.init_from="$R3/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R4/pred_train.npz"
   python scripts/export_weights.py --jointnet "$R4/jointnet/tuned.pt" --rotnet "$R4/rotnet/best.pt" \
-    --skinnet "$R4/skinnet/best.pt" --facingnet "$R4/facingnet/best.pt" --out autorig/weights
+    --skinnet "$R4/skinnet/best.pt" --facingnet "$FN" --out autorig/weights
 fi
