@@ -7,7 +7,7 @@ fine-tuned on), posed with 4 poses of the anatomical random sampler at the confi
 from its test-split pose ids. Mocap is switched off (``HERMETIC_POSES``): the poses, and so
 the result, are the same on every machine, with or without ``../shared`` or Debian's BVH
 clips. Measured on exactly these poses with the shipped weights (model card): per pose
-0.029, 0.030, 0.041, 0.032, mean 0.033 (the release before: 0.035; the one before that: 0.049).
+0.029, 0.030, 0.041, 0.032, mean 0.033 (two releases before: 0.035; three before: 0.049).
 Broken or untrained
 weights land far above the bound (random initialisation scores about 0.3 heights).
 """
@@ -19,7 +19,7 @@ import pytest
 from conftest import HERMETIC_POSES, REPO_ROOT
 
 #: Measured mean MPJPE of the shipped weights on these 4 poses (0.033, model card), with margin;
-#: the release of two stages back (0.049) fails it.
+#: the release of three stages back (0.049) fails it.
 MPJPE_BOUND = 0.042
 
 
@@ -60,27 +60,34 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
     assert float(np.mean(errs)) < MPJPE_BOUND, errs
 
 
-#: Measured mean MPJPE of the shipped weights on the real character's 4 poses below (per pose
-#: 0.025, 0.094, 0.026, 0.037, mean 0.046; the release before: 0.059, 0.039, 0.026, 0.033, mean
-#: 0.039; model card), with margin.
-REAL_MPJPE_BOUND = 0.055
+#: Real test-split characters of ``configs/data/cpu_real.yaml`` (``real_characters.yaml``), with
+#: the measured mean MPJPE of the shipped weights on the 4 poses below, and a bound with margin:
+#: - AnimatedHuman (Mixamo rig): per pose 0.025, 0.092, 0.026, 0.037, mean 0.045 (model card);
+#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.047, 0.106,
+#:   0.081, 0.098, mean 0.083. Built before the builder welded such meshes, its shards kept 10%
+#:   of the ground-truth joints inside the legless decimated mesh; now 94%.
+REAL_CHARACTERS = {
+    "rig_mixamo_named__AnimatedHuman": 0.055,
+    "rig_quaternius_ultimate_modular_women_glb__Formal": 0.10,
+}
 
 
-@pytest.fixture(scope="module")
-def held_out_real_character(shared_data):
-    """A Mixamo-rigged game character of the real-character test split of
-    ``configs/data/cpu_real.yaml`` (``real_characters.yaml``), built as the release data
-    builds it (augmentation included), in 2 random-sampler and 2 rest-like poses: the
-    pose kinds need no BVH, so Debian's clips being installed or not changes nothing."""
+@pytest.fixture(scope="module", params=sorted(REAL_CHARACTERS))
+def held_out_real_character(request, shared_data):
+    """A real game character of the test split, built as the release data builds it
+    (augmentation included), in poses of the random sampler and rest-like ones: the pose
+    kinds need no BVH, so Debian's clips being installed or not changes nothing."""
     import dataclasses
 
     from autorig.data.build import build_character, load_config, plan_characters
 
     cfg = load_config(REPO_ROOT / "configs" / "data" / "cpu_real.yaml",
                       ["poses.bvh_roots=[]", "poses.mix={random: 0.5, rest: 0.5}"])
-    task = next(t for t in plan_characters(cfg) if t.id == "rig_mixamo_named__AnimatedHuman")
+    task = next(t for t in plan_characters(cfg) if t.id == request.param)
     assert task.split == "test"
-    arrays, _ = build_character(dataclasses.replace(task, poses=4), cfg)
+    arrays, summary = build_character(dataclasses.replace(task, poses=4), cfg)
+    # the data check the builder records: the ground truth lies inside the mesh it labels
+    assert summary["joints_inside"] >= 0.85, summary["joints_inside"]
     return task, arrays
 
 
@@ -95,5 +102,5 @@ def test_shipped_weights_rig_a_held_out_real_character(held_out_real_character):
         res = pipe.run((a["verts"][p].astype(np.float64), a["faces"]), up_axis="Y")
         err = np.linalg.norm(res.posed_joints - a["joints"][p], axis=-1)[keep].mean() / float(a["norm_scale"][p])
         errs.append(err)
-    print("real test character per-pose MPJPE:", [round(float(e), 4) for e in errs], list(a["clips"]))
-    assert float(np.mean(errs)) < REAL_MPJPE_BOUND, errs
+    print(task.id, "per-pose MPJPE:", [round(float(e), 4) for e in errs], list(a["clips"]))
+    assert float(np.mean(errs)) < REAL_CHARACTERS[task.id], errs
