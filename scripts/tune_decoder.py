@@ -16,7 +16,10 @@ decoder's few numbers are chosen here; the network is untouched, and the test sp
 never read. With ``--facing``, FacingNet's facing (autorig/models/facingnet.py) is
 computed once per pose too and its weight ``w_facenet`` and the side-keeping reward
 ``w_side`` join the grid (``FACING_GRID``); the pipeline uses it when the weights folder
-holds that ``facingnet.pt``.
+holds that ``facingnet.pt``. With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
+of the joint-height prior ``w_height`` (measured on the training split of ``--data`` when the
+checkpoint has none). ``--tta off`` skips the 8-view settings (and their 8 forward passes).
+The tuning data's manifest hash is recorded as ``tuned_data_manifest_hash``.
 
 Anny bodies and real characters are scored apart (``--samples`` poses of each kind, spread
 evenly over its poses) and a setting is chosen on the mean of the kinds' means, so the
