@@ -258,9 +258,9 @@ def test_height_prior_is_zero_at_each_joints_usual_height_and_pools_sides_and_ki
     poses = np.repeat(J[None], 55, 0)
     poses[..., [0, 2]] += rng.normal(0, 0.005, (55, 22, 2))
     poses[50:, JOINT_INDEX["LeftHand"], 1] = 0.95
-    verts = [np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])] * 55
+    y_range = np.tile([0.0, 1.0], (55, 1))
     kinds = ["a"] * 50 + ["b"] * 5
-    c = height_prior(poses, verts, kinds, bins=20, eps=1e-3)
+    c = height_prior(poses, y_range, kinds, bins=20, eps=1e-3)
     assert c.shape == (22, 20) and (c >= 0).all()
     assert np.allclose(c.min(1), 0.0)
     hips = JOINT_INDEX["Hips"]
@@ -282,7 +282,7 @@ def test_height_term_keeps_the_hips_out_of_the_head():
     logp = heatmaps(J)
     bump = heatmaps(np.repeat(stray[None], 22, 0))[hips] + 0.5
     logp[hips] = np.maximum(logp[hips], bump)
-    table = height_prior(J[None], [np.array([[0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])])
+    table = height_prior(J[None], np.array([[0.0, 1.0]]))
     off = decode(logp, params(w_len=0.0, height_cost=table))
     assert err_voxels(off, J)[hips] > 5.0                               # the contrast
     np.testing.assert_allclose(off, decode(logp, params(w_len=0.0)))      # zero weight: as before

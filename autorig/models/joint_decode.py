@@ -123,23 +123,22 @@ def prior_from_shards(shards) -> dict:
     """
     from autorig.data.dataset import load_shard
 
-    rest, posed, extents, kinds = [], [], [], []
+    rest, posed, y_ranges, kinds = [], [], [], []
     for p in shards:
         d = load_shard(p, ["rest_joints", "joints", "verts", "source_kind"])
         rest.append(d["rest_joints"])
         posed.append(np.asarray(d["joints"], dtype=np.float64))
         y = np.asarray(d["verts"])[..., 1]
-        # only the Y extent of each posed mesh enters the height prior
-        extents += [np.array([[0.0, lo, 0.0], [0.0, hi, 0.0]]) for lo, hi in zip(y.min(1), y.max(1))]
+        y_ranges.append(np.stack([y.min(1), y.max(1)], 1))
         kinds += [str(d.get("source_kind", ""))] * len(d["joints"])
     mu, sd = bone_length_prior(rest)
-    hc = height_prior(np.concatenate(posed), extents, kinds)
+    hc = height_prior(np.concatenate(posed), np.concatenate(y_ranges), kinds)
     return {"log_ratio_mean": [round(float(x), 6) for x in mu],
             "log_ratio_std": [round(float(x), 6) for x in sd],
             "height_cost": [[round(float(x), 4) for x in row] for row in hc]}
 
 
-def height_prior(posed_joints, posed_verts, kinds=None, bins: int = 20, eps: float = 1e-3) -> np.ndarray:
+def height_prior(posed_joints, y_range, kinds=None, bins: int = 20, eps: float = 1e-3) -> np.ndarray:
     """Cost of each joint at each normalised height of the posed mesh.
 
     Why: on stylised bodies the heatmaps also fire in the wrong part of the body (the hips
@@ -150,7 +149,7 @@ def height_prior(posed_joints, posed_verts, kinds=None, bins: int = 20, eps: flo
 
     Args:
         posed_joints: (N, 22, 3) ground-truth joints of N training poses, Y up.
-        posed_verts: sequence of N (V_i, 3) posed meshes (their Y extent normalises).
+        y_range: (N, 2) lowest and highest Y of each posed mesh (what normalises the heights).
         kinds: (N,) labels (anny, real, ...): each kind weighs the same whatever its pose
             count; None: one kind.
         bins: equal bins of normalised height in [0, 1].
@@ -162,10 +161,8 @@ def height_prior(posed_joints, posed_verts, kinds=None, bins: int = 20, eps: flo
     from autorig.skeleton import FLIP_PERMUTATION
 
     J = np.asarray(posed_joints, dtype=np.float64)
-    t = np.empty(J.shape[:2])
-    for i, v in enumerate(posed_verts):
-        lo, hi = float(np.min(v[:, 1])), float(np.max(v[:, 1]))
-        t[i] = (J[i, :, 1] - lo) / max(hi - lo, 1e-9)
+    lo, hi = np.asarray(y_range, dtype=np.float64).reshape(-1, 2).T
+    t = (J[..., 1] - lo[:, None]) / np.maximum(hi - lo, 1e-9)[:, None]
     b = np.clip((t * bins).astype(np.int64), 0, bins - 1)
     kinds = np.zeros(len(J), dtype=np.int64) if kinds is None else np.unique(np.asarray(kinds), return_inverse=True)[1]
     p = np.zeros((NUM_JOINTS, bins))
