@@ -799,7 +799,7 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         "norm_offset": np.zeros((P, 3), np.float32),
     }
     clips, frames = [], []
-    keep = ~placed_mask(char)
+    placed = placed_mask(char)
     inside = []
     for p, (clip_id, frame, local_rot) in enumerate(samples):
         t0 = time.perf_counter()
@@ -820,7 +820,7 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         t0 = time.perf_counter()
         bd = bone_distances(vn, sdf, jn)
         timings["geodesic"] += time.perf_counter() - t0
-        inside.append(np.asarray(sdf.sample(jn[keep])) < 0)
+        inside.append(np.asarray(sdf.sample(jn[~placed])) < 0)
 
         out["verts"][p] = vn
         out["joints"][p] = jn
@@ -847,7 +847,7 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
         "frames": np.array(frames, dtype=np.int32),
         "stylised": np.array(bool(char.stylised)),
         "source_kind": np.array(task.source_kind),
-        "joint_placed": placed_mask(char),
+        "joint_placed": placed,
     }
     summary = {
         "id": task.id,
