@@ -36,6 +36,16 @@ STAGES=${STAGES:-base finetune refine weld}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
+# rotnet_on_predictions RUN FACINGNET ROTNET_INIT: JointNet's own errors on the training split of
+# $DATA (RUN/jointnet/tuned.pt; plain forward pass: 8-view averaging would triple the time), then
+# RotNet fine-tuned from ROTNET_INIT on them into RUN/rotnet
+rotnet_on_predictions() {
+  python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$2" \
+    --data "$DATA" --split train --no-tta --out "$1/pred_train.npz" --threads "$THREADS"
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$1/rotnet") \
+    data.root="$DATA" out_dir="$1/rotnet" threads="$THREADS" train.epochs=60 \
+    train.init_from="$3" augment.noise_std=0.04 augment.predictions="$1/pred_train.npz"
+}
 
 if [[ " $STAGES " == *" base "* ]]; then
   DATA="$ROOT/cpu"
@@ -94,12 +104,7 @@ if [[ " $STAGES " == *" refine "* ]]; then
   python scripts/tune_decoder.py --checkpoint "$R3/jointnet/best.pt" "$R3/jointnet/last.pt" \
     "$FT/jointnet/tuned.pt" --facing "$R3/facingnet/best.pt" --data "$DATA" --samples 64 \
     --out "$R3/jointnet/tuned.pt"
-  # JointNet's own errors for RotNet (plain forward pass: 8-view averaging would triple the time)
-  python scripts/predict_joints.py --checkpoint "$R3/jointnet/tuned.pt" --facing "$R3/facingnet/best.pt" \
-    --data "$DATA" --split train --no-tta --out "$R3/pred_train.npz" --threads "$THREADS"
-  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R3/rotnet") \
-    data.root="$DATA" out_dir="$R3/rotnet" threads="$THREADS" train.epochs=60 \
-    train.init_from="$FT/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R3/pred_train.npz"
+  rotnet_on_predictions "$R3" "$R3/facingnet/best.pt" "$FT/rotnet/best.pt"
   python scripts/export_weights.py --jointnet "$R3/jointnet/tuned.pt" --rotnet "$R3/rotnet/best.pt" \
     --skinnet "$FT/skinnet/best.pt" --facingnet "$R3/facingnet/best.pt" --out autorig/weights
 fi
@@ -137,11 +142,7 @@ if [[ " $STAGES " == *" weld "* ]]; then
   else
     cp "$R4/jointnet/tuned_weld.pt" "$R4/jointnet/tuned.pt"; FN="$R4/facingnet/best.pt"
   fi
-  python scripts/predict_joints.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$FN" \
-    --data "$DATA" --split train --no-tta --out "$R4/pred_train.npz" --threads "$THREADS"
-  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R4/rotnet") \
-    data.root="$DATA" out_dir="$R4/rotnet" threads="$THREADS" train.epochs=60 \
-    train.init_from="$R3/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R4/pred_train.npz"
+  rotnet_on_predictions "$R4" "$FN" "$R3/rotnet/best.pt"
   python scripts/export_weights.py --jointnet "$R4/jointnet/tuned.pt" --rotnet "$R4/rotnet/best.pt" \
     --skinnet "$R4/skinnet/best.pt" --facingnet "$FN" --out autorig/weights
 fi
