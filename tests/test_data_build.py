@@ -293,19 +293,25 @@ def _small_cfg():
                               "mesh.max_vertices=800"])
 
 
-def test_rigged_source_builds_with_placed_toes(shared_data, tmp_path):
-    """A rigged FBX without toes and with a two-segment spine (Quaternius rig) builds; the joints
-    placed by rule reach the manifest and the shard's ``joint_placed`` mask, and no other."""
-    pytest.importorskip("ufbx")
+def _build_rigged(path, char_id: str):
+    """One rigged file built as a training character with :func:`_small_cfg` -> (shard, summary)."""
     from autorig.data.build import CharacterTask, _init_worker, build_character
 
     cfg = _small_cfg()
     _init_worker(cfg)
-    path = shared_data / "characters" / "quaternius_rig" / "Female_Casual.fbx"
-    task = CharacterTask(index=0, id="rig_Female_Casual", kind="rigged", split="train", stylise=False,
+    task = CharacterTask(index=0, id=char_id, kind="rigged", split="train", stylise=False,
                          path=str(path), licence="CC0-1.0")
-    shard, summary = build_character(task, cfg)
+    return build_character(task, cfg)
+
+
+def test_rigged_source_builds_with_placed_toes(shared_data, tmp_path):
+    """A rigged FBX without toes and with a two-segment spine (Quaternius rig) builds; the joints
+    placed by rule reach the manifest and the shard's ``joint_placed`` mask, and no other."""
+    pytest.importorskip("ufbx")
     from autorig.skeleton import JOINT_INDEX
+
+    shard, summary = _build_rigged(shared_data / "characters" / "quaternius_rig" / "Female_Casual.fbx",
+                                   "rig_Female_Casual")
 
     placed = ["Spine1", "LeftToeBase", "RightToeBase"]
     assert summary["meta"]["placed_joints"] == placed
@@ -320,14 +326,10 @@ def test_flat_shaded_game_character_keeps_its_joints_inside_when_decimated_hard(
     decimated to 800 vertices on a 24^3 grid: built unwelded, none of its ground-truth joints
     was inside its posed mesh (measured 0.0: the limbs collapsed); welded, 0.525 are (thin
     forearms and toes of an 800-vertex mesh sample outside a coarse grid)."""
-    from autorig.data.build import MIN_JOINTS_INSIDE, CharacterTask, _init_worker, build_character
+    from autorig.data.build import MIN_JOINTS_INSIDE
 
-    cfg = _small_cfg()
-    _init_worker(cfg)
-    path = shared_data / "characters" / "quaternius_ultimate_modular_women" / "Witch.gltf"
-    task = CharacterTask(index=0, id="rig_Witch", kind="rigged", split="train", stylise=False,
-                         path=str(path), licence="CC0-1.0")
-    shard, summary = build_character(task, cfg)
+    shard, summary = _build_rigged(shared_data / "characters" / "quaternius_ultimate_modular_women" / "Witch.gltf",
+                                   "rig_Witch")
     assert shard["rest_verts"].shape[0] <= 800
     assert summary["joints_inside"] >= MIN_JOINTS_INSIDE, summary["joints_inside"]
 

@@ -410,21 +410,30 @@ def test_rotnet_validation_reports_kinds_apart(tmp_path):
         assert np.isnan(alone[f"val/{'real' if kind == 'anny' else 'anny'}/angle_deg"])
 
 
-def test_tune_decoder_reports_kinds(tmp_path, capsys):
+def _tune_decoder_setup(tmp_path, **config):
+    """(scripts/tune_decoder.py as a module, the kinds dataset, a tiny JointNet checkpoint whose
+    config is ``{"net", "model"}`` plus ``config``)."""
     import importlib.util
 
     from autorig.models.jointnet import JointNet
-    from autorig.train.checkpoint import load_checkpoint, make_state, save_checkpoint
+    from autorig.train.checkpoint import make_state, save_checkpoint
 
     root = _kind_dataset(tmp_path / "ds", resolution=16)
     torch.manual_seed(0)
     jn = JointNet(resolution=16, channels=4, stacks=1, depth=1, blocks=1, norm="group", sigma=2.0)
     ck = tmp_path / "jn.pt"
     save_checkpoint(ck, make_state(net="jointnet", model=jn, step=1, epoch=0,
-                                   config={"net": "jointnet", "model": dict(jn.hparams)}))
+                                   config={"net": "jointnet", "model": dict(jn.hparams), **config}))
     spec = importlib.util.spec_from_file_location("tune_decoder", REPO / "scripts" / "tune_decoder.py")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    return mod, root, ck
+
+
+def test_tune_decoder_reports_kinds(tmp_path, capsys):
+    from autorig.train.checkpoint import load_checkpoint
+
+    mod, root, ck = _tune_decoder_setup(tmp_path)
     assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(tmp_path / "t.pt")]) == 0
     text = capsys.readouterr().out
     assert "anny" in text and "real" in text
@@ -434,28 +443,18 @@ def test_tune_decoder_reports_kinds(tmp_path, capsys):
 
 
 def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
-    import importlib.util
-
     from autorig.models.facingnet import FacingNet
-    from autorig.models.jointnet import JointNet
     from autorig.train.checkpoint import load_checkpoint, make_state, save_checkpoint
 
-    root = _kind_dataset(tmp_path / "ds", resolution=16)
-    torch.manual_seed(0)
-    jn = JointNet(resolution=16, channels=4, stacks=1, depth=1, blocks=1, norm="group", sigma=2.0)
-    ck = tmp_path / "jn.pt"
     # a skeleton-decoding checkpoint whose prior predates the height term (bone lengths only)
-    save_checkpoint(ck, make_state(net="jointnet", model=jn, step=1, epoch=0, config={
-        "net": "jointnet", "model": dict(jn.hparams), "loss": {"symmetric_pairs": True},
-        "decode": {"method": "skeleton", "prior": {"log_ratio_mean": [0.0] * NUM_JOINTS,
-                                                   "log_ratio_std": [1.0] * NUM_JOINTS}}}))
+    mod, root, ck = _tune_decoder_setup(
+        tmp_path, loss={"symmetric_pairs": True},
+        decode={"method": "skeleton", "prior": {"log_ratio_mean": [0.0] * NUM_JOINTS,
+                                                "log_ratio_std": [1.0] * NUM_JOINTS}})
     fn = FacingNet(width=2, hidden=8, resolution=16)
     fck = tmp_path / "fn.pt"
     save_checkpoint(fck, make_state(net="facingnet", model=fn, step=1, epoch=0,
                                     config={"net": "facingnet", "model": dict(fn.hparams)}))
-    spec = importlib.util.spec_from_file_location("tune_decoder", REPO / "scripts" / "tune_decoder.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
     out = tmp_path / "t.pt"
     assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(out),
                      "--height"]) == 1                                   # needs --facing
