@@ -19,6 +19,9 @@ augment:
   perturb_prob: 0.0     # probability of recomputing bone distances from perturbed joints on the fly (slow: ~1 s/sample)
   perturb_std: 0.02     # joint noise sigma, character heights
   val_perturb_std: 0.0  # >0: also validate on bone distances from perturbed joints (the inference setting)
+  predicted_features: null      # scripts/predicted_features.py's folder for the training split: JointNet's
+  prediction_prob: 0.5          #   joints and bone distances from them, used with this probability
+  val_predicted_features: null  # the same for the validation split: also validate on them (valpf_*)
 model:
   channels: 32
   layers: 2

@@ -7,7 +7,10 @@
 Config -> data -> model -> optimizer -> loop (tqdm) -> validate per epoch -> CSV -> last/best checkpoints.
 Validation (on the filtered weights: at most 3 influences above 0.2, renormalised): L1 per vertex, and
 RigNet's precision / recall of the per-vertex influence sets (weight > 1e-4); with
-``augment.val_perturb_std > 0`` also on bone distances recomputed from perturbed joints. A joint a rule
+``augment.val_perturb_std > 0`` also on bone distances recomputed from perturbed joints, and with
+``augment.val_predicted_features`` also on JointNet's own joints and the bone distances from them
+(``valpf_*``; ``augment.predicted_features`` trains on those of the training split, see
+scripts/predicted_features.py). A joint a rule
 placed (shard ``joint_placed``, e.g. a toe the asset lacks) is merged into its parent in the loss and the
 metrics (``soft_cross_entropy(joint_mask=...)``); ``val/anny/*`` and ``val/real/*`` report the anny bodies
 and the real characters apart, ``val/kind_mean/*`` their mean.
@@ -81,12 +84,17 @@ def main(argv=None) -> int:
     val_shards = list_shards(dc["root"], dc["val_split"])[: dc.get("max_shards")]
     common_kw = dict(knn=mc["knn"], tau=mc["tau"], seed=cfg["seed"], max_poses=dc.get("max_poses"))
     train_ds = SkinNetDataset(train_shards, augment=ac["enabled"], flip_prob=ac["flip_prob"], yaw=ac["yaw"],
-                              perturb_prob=ac["perturb_prob"], perturb_std=ac["perturb_std"], **common_kw)
+                              perturb_prob=ac["perturb_prob"], perturb_std=ac["perturb_std"],
+                              predicted_features=ac.get("predicted_features"),
+                              prediction_prob=float(ac.get("prediction_prob", 0.5)), **common_kw)
     val_ds = SkinNetDataset(val_shards, augment=False, **common_kw)
     val_sets = [("val", val_ds)]
     if float(ac.get("val_perturb_std", 0.0)) > 0:
         val_sets.append(("valpj", SkinNetDataset(val_shards, augment=False, perturb_prob=1.0,
                                                  perturb_std=ac["val_perturb_std"], **common_kw)))
+    if ac.get("val_predicted_features"):
+        val_sets.append(("valpf", SkinNetDataset(val_shards, augment=False, prediction_prob=1.0,
+                                                 predicted_features=ac["val_predicted_features"], **common_kw)))
     bs = int(tc["batch_size"])
     train_loader, train_sampler = common.make_loader(train_ds, bs, rt, shuffle=True, seed=cfg["seed"],
                                                      collate_fn=collate_graphs, num_workers=dc["num_workers"])

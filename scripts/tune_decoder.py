@@ -16,7 +16,8 @@ decoder's few numbers are chosen here; the network is untouched, and the test sp
 never read. With ``--facing``, FacingNet's facing (autorig/models/facingnet.py) is
 computed once per pose too and its weight ``w_facenet`` and the side-keeping reward
 ``w_side`` join the grid (``FACING_GRID``); the pipeline uses it when the weights folder
-holds that ``facingnet.pt``. With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
+holds that ``facingnet.pt``. ``--facing --cross`` tunes ``w_cross``, the cost of a limb pair whose
+chains swap sides part-way along, against ``w_facenet`` (``CROSS_GRID``). With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
 of the joint-height prior ``w_height`` (measured on the training split of ``--data`` when the
 checkpoint has none). ``--tta off`` skips the 8-view settings (and their 8 forward passes).
 The tuning data's manifest hash is recorded as ``tuned_data_manifest_hash``.
@@ -47,6 +48,10 @@ FACING_GRID = {"w_len": (1.0, 3.0), "w_face": (10.0,), "w_overlap": (5.0,), "k":
 #: ``height_prior``) on the facing settings the refine stage chose (w_len 3 beat 1 there)
 HEIGHT_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,),
                "w_facenet": (1.0, 3.0), "w_side": (0.0, 3.0), "w_height": (0.0, 0.5, 1.0, 2.0)}
+#: the grid with --facing --cross: the cost of a limb pair that swaps sides part-way along
+#: (``w_cross``) against FacingNet's weight, on the settings the weld stage chose
+CROSS_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,), "w_side": (3.0,),
+              "w_height": (0.5,), "w_facenet": (3.0, 5.0, 10.0), "w_cross": (0.0, 3.0, 10.0, 30.0)}
 
 
 def main(argv=None) -> int:
@@ -63,6 +68,9 @@ def main(argv=None) -> int:
     ap.add_argument("--height", action="store_true",
                     help="with --facing: tune the joint-height prior's weight (HEIGHT_GRID); a checkpoint "
                          "without that prior gets it measured on the training split of --data")
+    ap.add_argument("--cross", action="store_true",
+                    help="with --facing: tune the limb-crossing cost against FacingNet's weight (CROSS_GRID; "
+                         "includes the joint-height prior, measured as with --height when missing)")
     ap.add_argument("--tta", choices=("both", "off", "on"), default="both",
                     help="decoder settings with 8-view averaging off, on or both (on costs 8 forward passes)")
     args = ap.parse_args(argv)
@@ -83,10 +91,11 @@ def main(argv=None) -> int:
         from autorig.models.facingnet import facing_from_sdf
 
         facing_net = load_facingnet(args.facing)
-    if args.height and facing_net is None:
-        print("tune_decoder: error: --height needs --facing", file=sys.stderr)
+    if (args.height or args.cross) and facing_net is None:
+        print(f"tune_decoder: error: {'--cross' if args.cross else '--height'} needs --facing", file=sys.stderr)
         return 1
-    grid = (HEIGHT_GRID if args.height else FACING_GRID) if facing_net is not None else GRID
+    grid = ((CROSS_GRID if args.cross else HEIGHT_GRID if args.height else FACING_GRID)
+            if facing_net is not None else GRID)
     ttas = {"both": (False, True), "off": (False,), "on": (True,)}[args.tta]
 
     def tune(path: str):
@@ -103,7 +112,7 @@ def main(argv=None) -> int:
             # checkpoints from before the skeleton decoder: measure the prior as the trainer would
             base["prior"] = prior_from_shards(list_shards(args.data, "train"))
             print("no bone-length prior in the checkpoint: measured on the training split of --data")
-        elif args.height and not base["prior"].get("height_cost"):
+        elif (args.height or args.cross) and not base["prior"].get("height_cost"):
             # the checkpoint's own bone lengths stay; only the joint heights are measured
             base["prior"] = {**base["prior"],
                              "height_cost": prior_from_shards(list_shards(args.data, "train"))["height_cost"]}

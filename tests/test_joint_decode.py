@@ -290,3 +290,46 @@ def test_height_term_keeps_the_hips_out_of_the_head():
     assert err_voxels(on, J)[hips] < 0.05
     q = DecodeParams.from_dict(params(w_height=1.0, height_cost=table).to_dict())
     np.testing.assert_allclose(q.height_cost, table, atol=1e-4)
+
+
+_LEGS = ([JOINT_INDEX[n] for n in ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase")],
+         [JOINT_INDEX[n] for n in ("RightUpLeg", "RightLeg", "RightFoot", "RightToeBase")])
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.integers(0, 3), st.floats(0.02, 0.2))
+def test_crossing_is_zero_for_separate_chains_and_the_stray_share_for_swapped_joints(yaw, j, gap):
+    """Two chains a mirror apart never cross; taking joint j from the other chain costs the
+    swapped joint's offset (twice the half gap), in any facing, and the answer is symmetric."""
+    from autorig.models.joint_decode import _crossing
+
+    c, s = np.cos(yaw), np.sin(yaw)
+    Ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    a = np.array([[gap, 0.45, 0.0], [gap, 0.25, 0.05], [gap, 0.08, 0.0], [gap, 0.05, 0.08]])
+    b = a * np.array([-1.0, 1.0, 1.0])
+    a2, b2 = a.copy(), b.copy()
+    a2[j], b2[j] = b[j], a[j]
+    pos = np.stack([a, b, a2, b2]) @ Ry.T
+    got = _crossing(pos, np.array([0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(got, got.T, atol=1e-12)
+    assert got[0, 1] < 1e-9 and got[2, 3] == pytest.approx(2 * gap, rel=1e-6)
+
+
+def test_crossing_term_keeps_each_leg_whole():
+    """Wide-stance legs and a bone-length prior that fits a chain taking the other leg's knee
+    (a stand-in for the heatmaps and proportions of game characters that make the decoder do
+    so): the pairing alone crosses the legs at the knee; with w_cross it keeps them whole."""
+    J = figure()
+    left, right = _LEGS
+    Jc = J.copy()
+    Jc[left[1]], Jc[right[1]] = J[right[1]], J[left[1]]
+    mu, sd = bone_length_prior(Jc[None])
+    logp = heatmaps(J, symmetric=True)
+    off = decode(logp, DecodeParams(log_ratio_mean=mu, log_ratio_std=sd, w_len=0.3))
+    assert err_voxels(off, J)[left + right].max() > 4.0                   # the contrast: crossed
+    same = decode(logp, DecodeParams(log_ratio_mean=mu, log_ratio_std=sd, w_len=0.3, w_cross=10.0,
+                                     cross_parts="Arm"))
+    np.testing.assert_allclose(same, off)                               # arms only: legs as before
+    on = decode(logp, DecodeParams(log_ratio_mean=mu, log_ratio_std=sd, w_len=0.3, w_cross=10.0))
+    assert err_voxels(on, J).max() < 0.05
+    assert DecodeParams.from_dict(params(w_cross=2.0, cross_parts="Leg").to_dict()).w_cross == 2.0

@@ -471,6 +471,18 @@ def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
     cost = np.asarray(dec["prior"]["height_cost"])
     assert cost.shape == (NUM_JOINTS, 20) and (cost >= 0).all() and np.allclose(cost.min(1), 0.0)
     assert dec["prior"]["log_ratio_std"] == [1.0] * NUM_JOINTS           # the bone prior is kept
+    # --cross: its own grid (w_cross against w_facenet), the height prior measured the same way
+    out2 = tmp_path / "c.pt"
+    assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(out2),
+                     "--cross"]) == 1
+    assert "--cross needs --facing" in capsys.readouterr().err
+    assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(out2),
+                     "--facing", str(fck), "--cross", "--tta", "off"]) == 0
+    text = capsys.readouterr().out
+    assert sum("'w_cross'" in line for line in text.splitlines()) == 12     # CROSS_GRID, one view
+    dec = load_checkpoint(out2)["config"]["decode"]
+    assert dec["w_cross"] in mod.CROSS_GRID["w_cross"] and dec["w_height"] == 0.5
+    np.testing.assert_allclose(dec["prior"]["height_cost"], cost)
 
 
 # ------------------------------------------------------------------------------------ evaluation

@@ -68,6 +68,8 @@ class DecodeParams:
     w_side: float = 0.0              # with a facing: reward for a limb pair that keeps to its two sides
     w_out: float = 0.0               # cost of a bone by the share of it outside the volume
     w_height: float = 0.0            # cost of a peak by how rarely its joint sits at that height
+    w_cross: float = 0.0             # cost of a limb pair whose chains swap sides part-way along
+    cross_parts: str = "Arm,Leg"     # the limbs w_cross applies to
     overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
     limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
     std_floor: float = 0.12
@@ -335,6 +337,34 @@ def _facing_cue(legs: np.ndarray, up: np.ndarray) -> np.ndarray:
     return v - np.dot(v, up) * up
 
 
+def _crossing(pos: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """How far two chains swap sides part-way along, for every pair of candidate chains.
+
+    The two chains of a limb pair keep one on each side of the body: along the line that
+    separates them best (the principal direction, across ``up``, of their joint-to-joint
+    offsets), every joint of one chain should stay on the same side of its partner. A chain
+    that takes its knee, or its foot, from the other leg (hips on the right, knee on the
+    left, as the heatmaps of wide-stance game characters invite) breaks that. The line's
+    sign is irrelevant, so no facing is needed.
+
+    Args:
+        pos: (M, J, 3) candidate chains; up: (3,) unit torso axis.
+    Returns:
+        (M, M) the summed distance of the joints that lie on the minority side (0 for a
+        pair that never crosses; symmetric).
+    """
+    up = np.asarray(up, dtype=np.float64)
+    e1 = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 0.0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(up, e1)
+    d = pos[:, None] - pos[None, :]                                   # (M, M, J, 3) a - b
+    u, v = d @ e1, d @ e2                                             # (M, M, J) in the plane across up
+    # principal direction of the offsets: angle of the 2x2 scatter's main axis
+    th = 0.5 * np.arctan2(2.0 * (u * v).sum(-1), (u * u).sum(-1) - (v * v).sum(-1))
+    along = u * np.cos(th)[..., None] + v * np.sin(th)[..., None]
+    return np.minimum(np.maximum(along, 0.0).sum(-1), np.maximum(-along, 0.0).sum(-1))
+
+
 def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_size: float,
                       resolution: int, prm: DecodeParams, facing: np.ndarray | None = None) -> np.ndarray:
     """Heatmaps of one mesh -> one skeleton (heatmap index coordinates).
@@ -429,6 +459,8 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
             # lengths, each joint's share capped so one far joint cannot carry a chain
             side = np.clip(((pos - apos) @ side_axis) / max(torso, 1e-9), -0.5, 0.5).mean(1)   # (M,)
             tot = tot + prm.w_side * np.abs(side[:, None] - side[None, :])
+        if prm.w_cross and part in prm.cross_parts.split(","):
+            tot = tot - prm.w_cross * _crossing(pos, up) / max(torso, 1e-9)
         a, b = np.unravel_index(int(np.argmax(tot)), tot.shape)
         rows = np.arange(len(left))
         as_left = lab_l[rows, combos[a]].sum() + lab_r[rows, combos[b]].sum()     # A left, B right

@@ -18,7 +18,9 @@ Augmentations:
 - SkinNet: continuous yaw and mirror (bone distances are invariant under rigid
   motion; the mirror permutes them with BONE_FLIP_PERMUTATION), and optionally, with
   probability ``perturb_prob``, bone distances recomputed on the fly from perturbed
-  joints (autorig.geometry.geodesic.bone_distances), as they will be at inference.
+  joints (autorig.geometry.geodesic.bone_distances), as they will be at inference, or
+  with probability ``prediction_prob`` JointNet's own predicted joints and the bone
+  distances measured from them (``scripts/predicted_features.py``).
 """
 from __future__ import annotations
 
@@ -45,6 +47,13 @@ def read_shard(path: str | Path, keys=None) -> dict[str, np.ndarray]:
     from autorig.data.dataset import load_shard
 
     return load_shard(path, keys)
+
+
+def predicted_feature_path(folder: str | Path, character: str) -> Path:
+    """``scripts/predicted_features.py``'s file for one character (SkinNet's inputs from
+    JointNet's predictions): ``joints`` (P, 22, 3), ``bone_dist`` (P, V, 26)."""
+    safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in character)
+    return Path(folder) / f"{safe}.npz"
 
 
 def list_shards(root: str | Path, split: str) -> list[Path]:
@@ -276,8 +285,16 @@ class SkinNetDataset(_ShardDataset):
 
     def __init__(self, shards, knn: int = 8, tau: float = 0.02, seed: int = 0, augment: bool = False,
                  flip_prob: float = 0.5, yaw: bool = True, perturb_prob: float = 0.0, perturb_std: float = 0.02,
-                 max_poses: int | None = None):
+                 max_poses: int | None = None, predicted_features: str | Path | None = None,
+                 prediction_prob: float = 0.5):
         self.knn, self.tau = int(knn), float(tau)
+        self._features = Path(predicted_features) if predicted_features else None
+        if self._features is not None and not self._features.is_dir():
+            from autorig.errors import InputError
+
+            raise InputError(f"predicted features folder not found: {self._features}")
+        self.prediction_prob = float(prediction_prob)
+        self.pred_joints, self.pred_bd = [], []
         self.flip_prob, self.yaw = float(flip_prob), bool(yaw)
         self.perturb_prob, self.perturb_std = float(perturb_prob), float(perturb_std)
         self.verts, self.edges, self.weights, self.bd, self.joints, self.height = [], [], [], [], [], []
@@ -297,6 +314,19 @@ class SkinNetDataset(_ShardDataset):
         self.sdf.append(np.ascontiguousarray(d["sdf"][:P]) if keep_sdf else None)
         self.origin.append(d["grid_origin"][:P].astype(np.float64))
         self.vsize.append(d["voxel_size"][:P].astype(np.float64))
+        pj = pb = None
+        if self._features is not None and "character" in d:
+            f = predicted_feature_path(self._features, str(d["character"]))
+            if f.exists():
+                with np.load(f, allow_pickle=False) as z:
+                    pj, pb = z["joints"][:P].astype(np.float64), np.ascontiguousarray(z["bone_dist"][:P])
+                if pb.shape != self.bd[-1].shape:
+                    from autorig.errors import InputError
+
+                    raise InputError(f"{f}: bone distances {pb.shape} do not match the shard's "
+                                     f"{self.bd[-1].shape}; rerun scripts/predicted_features.py")
+        self.pred_joints.append(pj)
+        self.pred_bd.append(pb)
 
     def bone_distances_from(self, s: int, p: int, joints: np.ndarray) -> np.ndarray:
         """Bone distances of pose (s, p) recomputed from other joints (e.g. predicted)."""
@@ -322,7 +352,13 @@ class SkinNetDataset(_ShardDataset):
         rng = self.rng(i)
         # Perturbed joints apply with or without augmentation: a validation set built with
         # perturb_prob=1 measures SkinNet on features from imperfect (predicted-like) joints.
-        if self.perturb_prob > 0 and rng.random() < self.perturb_prob:
+        # JointNet's own joints and the bone distances measured from them: SkinNet's input at
+        # inference (the targets stay the ground-truth weights). In training with probability
+        # prediction_prob; a validation set built with prediction_prob=1 measures SkinNet on them.
+        if (self.pred_joints[s] is not None and (self.augment or self.prediction_prob >= 1.0)
+                and rng.random() < self.prediction_prob):
+            j, bd = self.pred_joints[s][p].copy(), self.pred_bd[s][p].astype(np.float32)
+        elif self.perturb_prob > 0 and rng.random() < self.perturb_prob:
             j = j + rng.normal(0.0, self.perturb_std * float(self.height[s][p]), size=j.shape)
             bd = self.bone_distances_from(s, p, j)
         if self.augment:
