@@ -18,11 +18,17 @@
 #      FacingNet (from stage 3) fine-tuned on the same data, the decoder tuned again with the
 #      joint-height prior with either FacingNet (stage 3's JointNet and FacingNet candidates), RotNet
 #      fine-tuned from stage 3 on the chosen network's predictions, and the export.
+#   5. cross: stage 4's JointNet kept; FacingNet fine-tuned further (from stage 4's), SkinNet
+#      fine-tuned (from stage 4's) on bone distances measured from JointNet's own predicted
+#      joints (scripts/predicted_features.py on stage 4's predictions), the decoder tuned again
+#      with the limb-crossing cost against FacingNet's weight (tune_decoder.py --cross, with
+#      stage 4's FacingNet and this stage's), RotNet fine-tuned from stage 4 on the chosen
+#      decoder's predictions, and the export.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   STAGES       which stages to run (default "base finetune refine weld"); BASE_WEIGHTS=DIR with
+#   STAGES       which stages to run (default "base finetune refine weld cross"); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder
 #   LIMIT        characters of each data config to build (default: all)
@@ -32,7 +38,7 @@ cd "$(dirname "$0")/.."
 ROOT=${1:-datasets}
 RUNS=${2:-runs/release}
 THREADS=${THREADS:-1}
-STAGES=${STAGES:-base finetune refine weld}
+STAGES=${STAGES:-base finetune refine weld cross}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
@@ -142,7 +148,53 @@ if [[ " $STAGES " == *" weld "* ]]; then
   else
     cp "$R4/jointnet/tuned_weld.pt" "$R4/jointnet/tuned.pt"; FN="$R4/facingnet/best.pt"
   fi
+  echo "$FN" > "$R4/facing_chosen.txt"
   rotnet_on_predictions "$R4" "$FN" "$R3/rotnet/best.pt"
   python scripts/export_weights.py --jointnet "$R4/jointnet/tuned.pt" --rotnet "$R4/rotnet/best.pt" \
     --skinnet "$R4/skinnet/best.pt" --facingnet "$FN" --out autorig/weights
+fi
+
+if [[ " $STAGES " == *" cross "* ]]; then
+  R3=${REFINE_RUNS:-$RUNS/refine}
+  R4=${WELD_RUNS:-$RUNS/weld}
+  R5="$RUNS/cross"
+  DATA="$ROOT/cpu_real"
+  FN4=$(cat "$R4/facing_chosen.txt")            # the FacingNet stage 4 shipped
+  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  # SkinNet's inputs from stage 4's own predictions (train: the file RotNet learned from; val:
+  # the same network and decoder), so that it learns from the joints it will be given
+  python scripts/predict_joints.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$FN4" \
+    --data "$DATA" --split val --no-tta --out "$R5/pred_val.npz" --threads "$THREADS"
+  for split in train val; do
+    PRED="$R4/pred_train.npz"; [ "$split" = val ] && PRED="$R5/pred_val.npz"
+    python scripts/predicted_features.py --predictions "$PRED" --data "$DATA" --split "$split" \
+      --out "$R5/features_$split"
+  done
+  python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R5/facingnet") \
+    data.root="$DATA" out_dir="$R5/facingnet" threads="$THREADS" train.epochs=6 train.lr=3.0e-4 \
+    train.init_from="$R4/facingnet/best.pt" train.val_every_steps=250 &
+  fn=$!
+  python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R5/skinnet") \
+    data.root="$DATA" out_dir="$R5/skinnet" threads="$THREADS" train.epochs=2 train.lr=1.5e-3 \
+    train.init_from="$R4/skinnet/best.pt" train.val_every_steps=500 \
+    augment.predicted_features="$R5/features_train" augment.prediction_prob=0.5 \
+    augment.val_predicted_features="$R5/features_val" train.best_metric=valpf/kind_mean/l1
+  wait "$fn"
+  # the decoder (w_cross against w_facenet) on all validation poses, with either FacingNet;
+  # the lower mean of the kinds' MPJPE picks the decoder and the FacingNet shipped beside it
+  for fn in weld cross; do
+    FNCK="$FN4"; [ "$fn" = cross ] && FNCK="$R5/facingnet/best.pt"
+    python scripts/tune_decoder.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$FNCK" --cross --tta off \
+      --data "$DATA" --samples 300 --out "$R5/jointnet/tuned_$fn.pt" | tee "$R5/tune_$fn.log"
+  done
+  best_of() { sed -n 's/^chose .*: \([0-9.]*\) (mean over.*/\1/p' "$1"; }
+  if python -c "import sys; sys.exit(0 if float('$(best_of "$R5/tune_weld.log")') <= float('$(best_of "$R5/tune_cross.log")') else 1)"; then
+    cp "$R5/jointnet/tuned_weld.pt" "$R5/jointnet/tuned.pt"; FN="$FN4"
+  else
+    cp "$R5/jointnet/tuned_cross.pt" "$R5/jointnet/tuned.pt"; FN="$R5/facingnet/best.pt"
+  fi
+  echo "$FN" > "$R5/facing_chosen.txt"
+  rotnet_on_predictions "$R5" "$FN" "$R4/rotnet/best.pt"
+  python scripts/export_weights.py --jointnet "$R5/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
+    --skinnet "$R5/skinnet/best.pt" --facingnet "$FN" --out autorig/weights
 fi

@@ -62,13 +62,13 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
 
 #: Real test-split characters of ``configs/data/cpu_real.yaml`` (``real_characters.yaml``), with
 #: the measured mean MPJPE of the shipped weights on the 4 poses below, and a bound with margin:
-#: - AnimatedHuman (Mixamo rig): per pose 0.025, 0.092, 0.026, 0.037, mean 0.045 (model card);
-#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.047, 0.106,
-#:   0.081, 0.098, mean 0.083. Built before the builder welded such meshes, its shards kept 10%
-#:   of the ground-truth joints inside the legless decimated mesh; now 94%.
+#: - AnimatedHuman (Mixamo rig): per pose 0.020, 0.092, 0.026, 0.032, mean 0.043 (model card);
+#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.047, 0.066,
+#:   0.081, 0.080, mean 0.068 (the release before: 0.083). Built before the builder welded such
+#:   meshes, its shards kept 10% of the ground-truth joints inside the legless decimated mesh; now 94%.
 REAL_CHARACTERS = {
     "rig_mixamo_named__AnimatedHuman": 0.055,
-    "rig_quaternius_ultimate_modular_women_glb__Formal": 0.10,
+    "rig_quaternius_ultimate_modular_women_glb__Formal": 0.085,
 }
 
 
