@@ -120,8 +120,8 @@ if [[ " $STAGES " == *" weld "* ]]; then
   R3=${REFINE_RUNS:-$RUNS/refine}
   R4="$RUNS/weld"
   DATA="$ROOT/cpu_real"
-  # a folder built before the welding builder must be rebuilt: move its rig_* shards (and
-  # .summaries/rig_*.json) away first; anny shards are unchanged by the fix
+  # a folder built before the welding builder: the build rebuilds its rig_* shards (their
+  # summaries lack the builder version); anny shards are unchanged by the fix and kept
   python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" "${LIMIT_ARG[@]}"
   ( python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R4/skinnet") \
       data.root="$DATA" out_dir="$R4/skinnet" threads="$THREADS" train.epochs=2 train.lr=1.5e-3 \

@@ -258,6 +258,51 @@ def test_killed_build_resumes(tmp_path):
     assert not list(out.rglob(".*.tmp*"))
 
 
+def test_resume_rebuilds_rigged_shards_of_the_unwelded_builder(tmp_path, capsys):
+    """A rigged shard whose summary predates the welding fix (no ``builder``, no ``joints_inside``)
+    is rebuilt on resume, byte-identical to a fresh build; the other shards are skipped, and an
+    anny shard with such a summary is kept (welding changes nothing in anny meshes)."""
+    pytest.importorskip("anny")
+    from autorig.data.build import BUILDER_VERSION, _stale, build_dataset, load_config
+    from autorig.data.characters import AnnySource
+
+    root = tmp_path / "mixamo"
+    for d in ("objs", "transforms", "weights", "animated"):
+        (root / d).mkdir(parents=True)
+    src = AnnySource()
+    for k in range(2):
+        c = src.random_character(np.random.default_rng(k), f"c{k}")
+        with open(root / "objs" / f"char{k}.obj", "w") as f:
+            f.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in c.rest_verts * 170.0)
+            f.writelines(f"f {a} {b} {c_}\n" for a, b, c_ in c.faces + 1)
+        (root / "transforms" / f"char{k}.txt").write_text(
+            "\n".join(" ".join(f"{x:.6f}" for x in p) for p in c.rest_joints * 170.0))
+        np.savetxt(root / "weights" / f"char{k}.txt", c.weights, fmt="%.6f")
+    cfg = load_config(TINY, [f"characters.sources=[{{kind: mixamo_layout, root: {root}}}]",
+                             "characters.stylised_fraction=0", "poses.bvh_roots=[]", "poses.per_character=2",
+                             "sdf.resolution=24", "mesh.max_vertices=800"])
+    out = tmp_path / "ds"
+    build_dataset(cfg, out, workers=1, progress=False)
+    shards = {p.stem: p for p in out.glob("*/*.npz")}
+    assert sorted(shards) == ["mixamo_char0", "mixamo_char1"]
+    sums = {k: out / ".summaries" / f"{k}.json" for k in shards}
+    assert all(json.loads(p.read_text())["builder"] == BUILDER_VERSION for p in sums.values())
+    fresh = shards["mixamo_char0"].read_bytes()
+    old = json.loads(sums["mixamo_char0"].read_text())
+    for key in ("builder", "joints_inside"):
+        del old[key]
+    sums["mixamo_char0"].write_text(json.dumps(old))
+    shards["mixamo_char0"].write_bytes(b"unwelded")           # what the old builder left
+    kept = shards["mixamo_char1"].stat().st_mtime_ns
+    capsys.readouterr()
+    m = build_dataset(cfg, out, workers=1, progress=False)
+    assert "rebuilding 1 rigged shards" in capsys.readouterr().err
+    assert shards["mixamo_char0"].read_bytes() == fresh
+    assert shards["mixamo_char1"].stat().st_mtime_ns == kept
+    assert m["total"]["characters"] == 2 and "joints_inside" in json.loads(sums["mixamo_char0"].read_text())
+    assert not _stale({**old, "source_kind": "anny"}) and _stale(old)
+
+
 def test_sample_index(tiny_dataset):
     from autorig.data.dataset import SampleIndex
 

@@ -851,6 +851,7 @@ def build_character(task: CharacterTask, cfg: dict) -> tuple[dict[str, np.ndarra
     }
     summary = {
         "id": task.id,
+        "builder": BUILDER_VERSION,
         "index": task.index,
         "split": task.split,
         "kind": task.kind,
@@ -947,12 +948,29 @@ def _run_task(args: tuple[CharacterTask, str]) -> dict:
 # --------------------------------------------------------------------------------------
 
 
+#: Version of what the builder writes into a shard, recorded in each summary. 2: rigged meshes are
+#: welded before decimation (``mesh_ops.decimate``, ``load_rigged_character``); version-1 builders
+#: decimated flat-shaded game meshes unwelded and lost their limbs. Summaries written before this
+#: key existed are version 2 when they record ``joints_inside`` (added with the fix), else 1.
+BUILDER_VERSION = 2
+
+
+def _stale(summary: dict) -> bool:
+    """A finished shard that a resumed build must redo: a rigged (``real``) character built
+    before the welding fix. Anny meshes have no coincident vertices, so welding changes nothing
+    in theirs and they are kept."""
+    version = summary.get("builder", 2 if "joints_inside" in summary else 1)
+    kind = summary.get("source_kind") or source_kind_of(summary.get("kind", ""))
+    return version < 2 and kind == "real"
+
+
 def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, progress: bool = True,
                   limit: int | None = None) -> dict:
     """Build (or resume) a dataset folder; returns the manifest.
 
-    Finished shards (their ``.npz`` exists) are skipped; stale temporary files from a
-    killed run are removed first. ``limit`` builds only the first N planned tasks
+    Finished shards (their ``.npz`` exists) are skipped, except rigged characters that an older
+    builder wrote (:func:`_stale`), which are rebuilt; stale temporary files from a killed run
+    are removed first. ``limit`` builds only the first N planned tasks
     (benchmarks, smoke runs).
     """
     out_dir = Path(out_dir)
@@ -967,6 +985,16 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
         print(f"build: optional character root not found, built without it: {root}", file=sys.stderr)
     if limit is not None:
         tasks = tasks[: int(limit)]
+    redo = []
+    for t in tasks:
+        sp = _summary_path(out_dir, t)
+        if _shard_path(out_dir, t).exists() and sp.exists() and _stale(json.loads(sp.read_text())):
+            redo.append(t.id)
+            _shard_path(out_dir, t).unlink()   # the shard first: a shard never lacks its summary
+            sp.unlink()
+    if redo:
+        print(f"build: rebuilding {len(redo)} rigged shards written before the builder welded flat-shaded "
+              f"meshes: {', '.join(redo[:5])}{' ...' if len(redo) > 5 else ''}", file=sys.stderr)
     todo = [t for t in tasks if not _shard_path(out_dir, t).exists()]
     skipped = len(tasks) - len(todo)
     workers = int(workers if workers is not None else cfg.get("workers", 1))
