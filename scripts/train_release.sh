@@ -53,6 +53,19 @@ rotnet_on_predictions() {
     train.init_from="$3" augment.noise_std=0.04 augment.predictions="$1/pred_train.npz"
 }
 
+# choose_tuned RUN A FACINGNET_A B FACINGNET_B: of the two decoder tunings RUN/tune_{A,B}.log (one
+# per FacingNet), the lower validation MPJPE (A on a tie) becomes RUN/jointnet/tuned.pt, and its
+# FacingNet is $FN and RUN/facing_chosen.txt
+choose_tuned() {
+  best_of() { sed -n 's/^chose .*: \([0-9.]*\) (mean over.*/\1/p' "$1"; }
+  if python -c "import sys; sys.exit(0 if float('$(best_of "$1/tune_$2.log")') <= float('$(best_of "$1/tune_$4.log")') else 1)"; then
+    cp "$1/jointnet/tuned_$2.pt" "$1/jointnet/tuned.pt"; FN="$3"
+  else
+    cp "$1/jointnet/tuned_$4.pt" "$1/jointnet/tuned.pt"; FN="$5"
+  fi
+  echo "$FN" > "$1/facing_chosen.txt"
+}
+
 if [[ " $STAGES " == *" base "* ]]; then
   DATA="$ROOT/cpu"
   python scripts/build_dataset.py --config configs/data/cpu.yaml --out "$DATA" "${LIMIT_ARG[@]}"
@@ -142,13 +155,7 @@ if [[ " $STAGES " == *" weld "* ]]; then
       "$R3/jointnet/tuned.pt" --facing "$FNCK" --height --tta off --data "$DATA" \
       --samples 64 --out "$R4/jointnet/tuned_$fn.pt" | tee "$R4/tune_$fn.log"
   done
-  best_of() { sed -n 's/^chose .*: \([0-9.]*\) (mean over.*/\1/p' "$1"; }
-  if python -c "import sys; sys.exit(0 if float('$(best_of "$R4/tune_refine.log")') <= float('$(best_of "$R4/tune_weld.log")') else 1)"; then
-    cp "$R4/jointnet/tuned_refine.pt" "$R4/jointnet/tuned.pt"; FN="$R3/facingnet/best.pt"
-  else
-    cp "$R4/jointnet/tuned_weld.pt" "$R4/jointnet/tuned.pt"; FN="$R4/facingnet/best.pt"
-  fi
-  echo "$FN" > "$R4/facing_chosen.txt"
+  choose_tuned "$R4" refine "$R3/facingnet/best.pt" weld "$R4/facingnet/best.pt"
   rotnet_on_predictions "$R4" "$FN" "$R3/rotnet/best.pt"
   python scripts/export_weights.py --jointnet "$R4/jointnet/tuned.pt" --rotnet "$R4/rotnet/best.pt" \
     --skinnet "$R4/skinnet/best.pt" --facingnet "$FN" --out autorig/weights
@@ -187,13 +194,7 @@ if [[ " $STAGES " == *" cross "* ]]; then
     python scripts/tune_decoder.py --checkpoint "$R4/jointnet/tuned.pt" --facing "$FNCK" --cross --tta off \
       --data "$DATA" --samples 300 --out "$R5/jointnet/tuned_$fn.pt" | tee "$R5/tune_$fn.log"
   done
-  best_of() { sed -n 's/^chose .*: \([0-9.]*\) (mean over.*/\1/p' "$1"; }
-  if python -c "import sys; sys.exit(0 if float('$(best_of "$R5/tune_weld.log")') <= float('$(best_of "$R5/tune_cross.log")') else 1)"; then
-    cp "$R5/jointnet/tuned_weld.pt" "$R5/jointnet/tuned.pt"; FN="$FN4"
-  else
-    cp "$R5/jointnet/tuned_cross.pt" "$R5/jointnet/tuned.pt"; FN="$R5/facingnet/best.pt"
-  fi
-  echo "$FN" > "$R5/facing_chosen.txt"
+  choose_tuned "$R5" weld "$FN4" cross "$R5/facingnet/best.pt"
   rotnet_on_predictions "$R5" "$FN" "$R4/rotnet/best.pt"
   python scripts/export_weights.py --jointnet "$R5/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
     --skinnet "$R5/skinnet/best.pt" --facingnet "$FN" --out autorig/weights

@@ -263,24 +263,9 @@ def test_resume_rebuilds_rigged_shards_of_the_unwelded_builder(tmp_path, capsys)
     is rebuilt on resume, byte-identical to a fresh build; the other shards are skipped, and an
     anny shard with such a summary is kept (welding changes nothing in anny meshes)."""
     pytest.importorskip("anny")
-    from autorig.data.build import BUILDER_VERSION, _stale, build_dataset, load_config
-    from autorig.data.characters import AnnySource
+    from autorig.data.build import BUILDER_VERSION, _stale, build_dataset
 
-    root = tmp_path / "mixamo"
-    for d in ("objs", "transforms", "weights", "animated"):
-        (root / d).mkdir(parents=True)
-    src = AnnySource()
-    for k in range(2):
-        c = src.random_character(np.random.default_rng(k), f"c{k}")
-        with open(root / "objs" / f"char{k}.obj", "w") as f:
-            f.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in c.rest_verts * 170.0)
-            f.writelines(f"f {a} {b} {c_}\n" for a, b, c_ in c.faces + 1)
-        (root / "transforms" / f"char{k}.txt").write_text(
-            "\n".join(" ".join(f"{x:.6f}" for x in p) for p in c.rest_joints * 170.0))
-        np.savetxt(root / "weights" / f"char{k}.txt", c.weights, fmt="%.6f")
-    cfg = load_config(TINY, [f"characters.sources=[{{kind: mixamo_layout, root: {root}}}]",
-                             "characters.stylised_fraction=0", "poses.bvh_roots=[]", "poses.per_character=2",
-                             "sdf.resolution=24", "mesh.max_vertices=800"])
+    cfg = _mixamo_layout_cfg(tmp_path / "mixamo", 2)
     out = tmp_path / "ds"
     build_dataset(cfg, out, workers=1, progress=False)
     shards = {p.stem: p for p in out.glob("*/*.npz")}
@@ -394,18 +379,16 @@ def test_rigged_folder_plan_keeps_copies_in_one_split(shared_data):
     assert sum(t.stylise for t in tasks) >= 10  # every extra copy is a stylised variant
 
 
-def test_mixamo_layout_source_builds(tmp_path):
-    """paper.yaml's source kind on a small synthetic folder in the release's layout."""
-    pytest.importorskip("anny")
-    from autorig.data.build import build_dataset, load_config
+def _mixamo_layout_cfg(root, n: int) -> dict:
+    """A folder of ``n`` anny bodies in the Mixamo release's layout (obj + joints + weights) and the
+    tiny config that builds it as the ``mixamo_layout`` source (real, rigged characters)."""
+    from autorig.data.build import load_config
     from autorig.data.characters import AnnySource
-    from autorig.data.dataset import load_manifest
 
-    root = tmp_path / "mixamo"
     for d in ("objs", "transforms", "weights", "animated"):
         (root / d).mkdir(parents=True)
     src = AnnySource()
-    for k in range(3):
+    for k in range(n):
         c = src.random_character(np.random.default_rng(k), f"c{k}")
         with open(root / "objs" / f"char{k}.obj", "w") as f:
             f.writelines(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in c.rest_verts * 170.0)
@@ -413,9 +396,18 @@ def test_mixamo_layout_source_builds(tmp_path):
         (root / "transforms" / f"char{k}.txt").write_text(
             "\n".join(" ".join(f"{x:.6f}" for x in p) for p in c.rest_joints * 170.0))
         np.savetxt(root / "weights" / f"char{k}.txt", c.weights, fmt="%.6f")
-    cfg = load_config(TINY, [f"characters.sources=[{{kind: mixamo_layout, root: {root}}}]",
-                             "characters.stylised_fraction=0", "poses.bvh_roots=[]", "poses.per_character=2",
-                             "sdf.resolution=24", "mesh.max_vertices=800"])
+    return load_config(TINY, [f"characters.sources=[{{kind: mixamo_layout, root: {root}}}]",
+                              "characters.stylised_fraction=0", "poses.bvh_roots=[]", "poses.per_character=2",
+                              "sdf.resolution=24", "mesh.max_vertices=800"])
+
+
+def test_mixamo_layout_source_builds(tmp_path):
+    """paper.yaml's source kind on a small synthetic folder in the release's layout."""
+    pytest.importorskip("anny")
+    from autorig.data.build import build_dataset
+    from autorig.data.dataset import load_manifest
+
+    cfg = _mixamo_layout_cfg(tmp_path / "mixamo", 3)
     m = build_dataset(cfg, tmp_path / "ds", workers=1, progress=False)
     assert m["failed"] == {} and m["total"]["characters"] == 3
     assert set(load_manifest(tmp_path / "ds")["sources"]) == {"mixamo_layout"}
