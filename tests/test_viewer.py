@@ -99,8 +99,11 @@ class _ViewProcess:
     """``autorig view --no-browser`` in a child process; ``url`` from its first line."""
 
     def __init__(self, folder: Path):
+        # Ctrl-C as in a terminal: a test run started as a background job of a non-interactive
+        # shell inherits SIGINT ignored, and Python then never raises KeyboardInterrupt
         self.p = subprocess.Popen([sys.executable, "-m", "autorig", "view", str(folder), "--no-browser"],
-                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+                                  preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         line = self.p.stdout.readline()
         assert " at http://127.0.0.1:" in line, (line, self.p.stderr.read() if self.p.poll() is not None else "")
         self.url = line.split(" at ", 1)[1].split()[0]
