@@ -40,7 +40,12 @@ import numpy as np
 from autorig.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS
 
 SPLITS = ("train", "val", "test")
-BUILDER_VERSION = 1
+#: Version of what the builder writes, in the manifest (``builder_version``) and in each shard's
+#: summary (``builder``). 2: rigged meshes are welded before decimation (``mesh_ops.decimate``,
+#: ``load_rigged_character``); version-1 builders decimated flat-shaded game meshes unwelded and
+#: lost their limbs. Summaries written before the key existed are version 2 when they record
+#: ``joints_inside`` (added just after the fix), else 1 (see :func:`_stale`).
+BUILDER_VERSION = 2
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 
 DEFAULT_CONFIG: dict[str, Any] = {
@@ -948,17 +953,11 @@ def _run_task(args: tuple[CharacterTask, str]) -> dict:
 # --------------------------------------------------------------------------------------
 
 
-#: Version of what the builder writes into a shard, recorded in each summary. 2: rigged meshes are
-#: welded before decimation (``mesh_ops.decimate``, ``load_rigged_character``); version-1 builders
-#: decimated flat-shaded game meshes unwelded and lost their limbs. Summaries written before this
-#: key existed are version 2 when they record ``joints_inside`` (added with the fix), else 1.
-BUILDER_VERSION = 2
-
-
 def _stale(summary: dict) -> bool:
     """A finished shard that a resumed build must redo: a rigged (``real``) character built
-    before the welding fix. Anny meshes have no coincident vertices, so welding changes nothing
-    in theirs and they are kept."""
+    before the welding fix. Anny bodies reach decimation without coincident vertices (the
+    triangle-soup augmentation splits them only afterwards), so welding leaves their meshes as
+    they were and their shards are kept."""
     version = summary.get("builder", 2 if "joints_inside" in summary else 1)
     kind = summary.get("source_kind") or source_kind_of(summary.get("kind", ""))
     return version < 2 and kind == "real"
