@@ -15,12 +15,16 @@ the pipeline's function), as ``OUT/<character>.npz`` with ``joints`` (P, 22, 3) 
 reads the folder: SkinNet then learns to weight the mesh from the joints it will be given.
 
 Resumable: each character is written atomically as soon as it is done and a rerun skips
-it; ``--part I/K`` splits the characters over K processes. No pickle anywhere.
+it; ``--part I/K`` splits the characters over K processes. ``OUT/provenance.json`` names the
+predictions file (and its SHA-256), the split and the dataset's manifest hash; a run with other
+predictions or data into the same folder is refused rather than mixed. No pickle anywhere.
 """
 from __future__ import annotations
 
 import argparse
+import hashlib
 import io
+import json
 import sys
 from pathlib import Path
 
@@ -45,7 +49,8 @@ def main(argv=None) -> int:
     from autorig.errors import AutorigError
     from autorig.geometry.geodesic import bone_distances
     from autorig.geometry.voxel import GridSpec, SDFGrid
-    from autorig.io.atomic import atomic_write_bytes
+    from autorig.io.atomic import atomic_write_bytes, atomic_write_text
+    from autorig.train.checkpoint import manifest_hash
     from autorig.train.datasets import list_shards, predicted_feature_path, read_shard
 
     try:
@@ -70,11 +75,21 @@ def main(argv=None) -> int:
                 raise AutorigError(f"{args.predictions} has no predictions for all {len(d['joints'])} poses of "
                                    f"{char}; rerun predict_joints.py for this dataset")
             chars.append(char)
+        provenance = {"predictions": str(args.predictions), "split": args.split,
+                      "predictions_sha256": hashlib.sha256(Path(args.predictions).read_bytes()).hexdigest(),
+                      "data_manifest_hash": manifest_hash(args.data)}
+        prov_path = Path(args.out) / "provenance.json"
+        if prov_path.exists():
+            old = json.loads(prov_path.read_text())
+            if any(old.get(k) != provenance[k] for k in ("predictions_sha256", "data_manifest_hash", "split")):
+                raise AutorigError(f"{args.out} holds features of other predictions or data "
+                                   f"({old.get('predictions')}, split {old.get('split')}); use another folder")
     except (AutorigError, OSError, ValueError) as e:
         print(f"predicted_features: error: {e}", file=sys.stderr)
         return 1
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(prov_path, json.dumps(provenance, indent=1))
     done = 0
     for shard, char in tqdm(list(zip(shards, chars)), desc=f"features {args.split}", unit="shard"):
         path = predicted_feature_path(out, char)

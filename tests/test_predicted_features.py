@@ -116,6 +116,23 @@ def test_missing_predictions_are_one_line(synth, tmp_path):
     assert r.returncode == 1 and r.stderr.startswith("predicted_features: error:") and "Traceback" not in r.stderr
 
 
+def test_a_folder_of_other_predictions_is_refused_not_mixed(synth, tmp_path):
+    import json
+
+    out = tmp_path / "feat"
+    a, b = tmp_path / "a.npz", tmp_path / "b.npz"
+    _predictions(synth, "train", 0.0, a)
+    _predictions(synth, "train", 0.05, b)
+    assert _run("--predictions", a, "--data", synth, "--split", "train", "--out", out).returncode == 0
+    prov = json.loads((out / "provenance.json").read_text())
+    assert prov["split"] == "train" and prov["data_manifest_hash"].startswith("synthetic")
+    before = {p.name: p.read_bytes() for p in out.glob("*.npz")}
+    r = _run("--predictions", b, "--data", synth, "--split", "train", "--out", out)
+    assert r.returncode == 1 and "other predictions" in r.stderr and "Traceback" not in r.stderr
+    assert {p.name: p.read_bytes() for p in out.glob("*.npz")} == before
+    assert _run("--predictions", a, "--data", synth, "--split", "train", "--out", out).returncode == 0  # same: resumes
+
+
 def test_train_skinnet_on_predicted_features_validates_on_them(synth, tmp_path):
     """augment.predicted_features / val_predicted_features: the trainer runs on them and
     reports the validation on the predicted joints (valpf_*) beside the usual one."""
