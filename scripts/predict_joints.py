@@ -27,10 +27,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 
-def _safe(name: str) -> str:
-    return "".join(c if c.isalnum() or c in "._-" else "_" for c in name)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--checkpoint", required=True, help="a JointNet checkpoint (tuned.pt: its decoder is used)")
@@ -59,7 +55,7 @@ def main(argv=None) -> int:
     from autorig.models.joint_decode import decode_joints
     from autorig.models.jointnet import tta_logits
     from autorig.train.checkpoint import load_checkpoint
-    from autorig.train.datasets import JointNetDataset, list_shards, read_shard
+    from autorig.train.datasets import JointNetDataset, list_shards, read_shard, safe_name, shard_part
 
     torch.set_num_threads(args.threads)
     try:
@@ -73,15 +69,11 @@ def main(argv=None) -> int:
         print(f"predict_joints: error: {e}", file=sys.stderr)
         return 1
     shards = shards[: args.limit] if args.limit else shards
-    todo = shards
-    if args.part:
-        try:
-            i, k = (int(v) for v in args.part.split("/"))
-            assert 0 <= i < k
-        except (ValueError, AssertionError):
-            print(f"predict_joints: error: --part {args.part!r}: expected I/K with 0 <= I < K", file=sys.stderr)
-            return 1
-        todo = shards[i::k]
+    try:
+        todo = shard_part(shards, args.part)
+    except ValueError as e:
+        print(f"predict_joints: error: {e}", file=sys.stderr)
+        return 1
     model = load_model(state)
     model.eval()
     decode = dict(model.decode)
@@ -103,7 +95,7 @@ def main(argv=None) -> int:
         return str(d["character"]) if "character" in d else Path(shard).stem
 
     for shard in tqdm(todo, desc=f"predict {args.split}", unit="shard"):
-        part = parts / f"{_safe(character_of(shard))}.npy"
+        part = parts / f"{safe_name(character_of(shard))}.npy"
         if part.exists():
             continue
         ds = JointNetDataset([shard], resolution=R, clip_voxels=float(model.hparams.get("clip_voxels", 8.0)))
@@ -130,7 +122,7 @@ def main(argv=None) -> int:
     found = {}
     for shard in shards:
         ds_char = character_of(shard)
-        part = parts / f"{_safe(ds_char)}.npy"
+        part = parts / f"{safe_name(ds_char)}.npy"
         if not part.exists():
             print(f"predict_joints: error: {part} missing; rerun to finish", file=sys.stderr)
             return 1

@@ -51,21 +51,13 @@ def main(argv=None) -> int:
     from autorig.geometry.voxel import GridSpec, SDFGrid
     from autorig.io.atomic import atomic_write_bytes, atomic_write_text
     from autorig.train.checkpoint import manifest_hash
-    from autorig.train.datasets import list_shards, predicted_feature_path, read_shard
+    from autorig.train.datasets import list_shards, predicted_feature_path, read_shard, shard_part
 
     try:
         shards = list_shards(args.data, args.split)
         with np.load(args.predictions, allow_pickle=False) as z:
             preds = {k: z[k] for k in z.files}
-        if args.part:
-            try:
-                i, k = (int(v) for v in args.part.split("/"))
-                assert 0 <= i < k
-            except (ValueError, AssertionError):
-                raise AutorigError(f"--part {args.part!r}: expected I/K with 0 <= I < K")
-        else:
-            i, k = 0, 1
-        shards = (shards[: args.limit] if args.limit else shards)[i::k]
+        shards = shard_part(shards[: args.limit] if args.limit else shards, args.part)
         # every pose must have its prediction before anything is written
         chars = []
         for shard in shards:

@@ -158,3 +158,16 @@ def test_train_skinnet_on_predicted_features_validates_on_them(synth, tmp_path):
     with open(out / "metrics.csv", newline="") as f:
         row = list(csv.DictReader(f))[-1]
     assert float(row["valpf_loss"]) != float(row["val_loss"])
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 5])
+def test_shard_parts_cover_the_shards_once(k):
+    from autorig.train.datasets import shard_part
+
+    shards = [Path(f"s{i}.npz") for i in range(7)]
+    parts = [shard_part(shards, f"{i}/{k}") for i in range(k)]
+    assert sorted(p for part in parts for p in part) == sorted(shards)
+    assert shard_part(shards, None) == shards
+    for bad in ("2/2", "-1/2", "x", "1/2/3"):
+        with pytest.raises(ValueError, match="expected I/K"):
+            shard_part(shards, bad)

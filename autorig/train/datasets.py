@@ -49,11 +49,32 @@ def read_shard(path: str | Path, keys=None) -> dict[str, np.ndarray]:
     return load_shard(path, keys)
 
 
+def safe_name(character: str) -> str:
+    """A character id as a file name (anything but letters, digits and ``._-`` becomes ``_``)."""
+    return "".join(c if c.isalnum() or c in "._-" else "_" for c in character)
+
+
 def predicted_feature_path(folder: str | Path, character: str) -> Path:
     """``scripts/predicted_features.py``'s file for one character (SkinNet's inputs from
     JointNet's predictions): ``joints`` (P, 22, 3), ``bone_dist`` (P, V, 26)."""
-    safe = "".join(c if c.isalnum() or c in "._-" else "_" for c in character)
-    return Path(folder) / f"{safe}.npz"
+    return Path(folder) / f"{safe_name(character)}.npz"
+
+
+def shard_part(shards: list[Path], spec: str | None) -> list[Path]:
+    """Every K-th shard from the I-th for ``spec`` "I/K" (0 <= I < K), all for None: the share of
+    one of K parallel processes (``--part`` of the prediction scripts).
+
+    Raises:
+        ValueError: ``spec`` is not of that form.
+    """
+    if not spec:
+        return shards
+    try:
+        i, k = (int(v) for v in spec.split("/"))
+        assert 0 <= i < k
+    except (ValueError, AssertionError):
+        raise ValueError(f"--part {spec!r}: expected I/K with 0 <= I < K") from None
+    return shards[i::k]
 
 
 def list_shards(root: str | Path, split: str) -> list[Path]:
