@@ -5,7 +5,8 @@
 
 Overrides use dotted keys into the YAML, e.g. ``workers=1 poses.per_character=5
 sdf.resolution=48 characters.sources.0.count=10``. Re-running on the same DIR
-resumes: finished shards are skipped. Errors print one line and exit 1.
+resumes: finished shards are skipped. ``--splits val,test`` builds only those splits (the
+same shards a full build writes), enough to evaluate weights. Errors print one line and exit 1.
 """
 from __future__ import annotations
 
@@ -23,6 +24,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, help="output dataset folder")
     ap.add_argument("--workers", type=int, default=None, help="processes (default: the config's)")
     ap.add_argument("--limit", type=int, default=None, help="build only the first N planned characters")
+    ap.add_argument("--splits", default=None, metavar="S[,S]",
+                    help="build only these splits' characters, e.g. val,test (same shards as a full build)")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args(argv)
@@ -33,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
             raise FileNotFoundError(f"config not found: {args.config}")
         cfg = load_config(args.config, args.overrides)
         manifest = build_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress,
-                                 limit=args.limit)
+                                 limit=args.limit,
+                                 splits=None if args.splits is None else [x for x in args.splits.split(",") if x])
     except KeyboardInterrupt:
         print("interrupted; re-run the same command to resume", file=sys.stderr)
         return 130

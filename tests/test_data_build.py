@@ -174,6 +174,24 @@ def test_same_seed_gives_identical_shards(tiny_dataset, tmp_path):
     assert (tmp_path / "seed1" / t1.split / f"{t1.id}.npz").read_bytes() != same_id.read_bytes()
 
 
+def test_split_subset_build_writes_the_full_builds_shards(tiny_dataset, tmp_path):
+    """``splits=("val",)`` writes exactly the full build's val shards, byte for byte, and nothing
+    of the other splits; an unknown split name is refused before anything is built."""
+    from autorig.data.build import build_dataset, load_config, plan_characters
+
+    cfg = load_config(TINY, HERMETIC_POSES)
+    m = build_dataset(cfg, tmp_path, workers=1, progress=False, splits=("val",))
+    want = sorted(t.id for t in plan_characters(cfg) if t.split == "val")
+    assert want and sorted(p.stem for p in (tmp_path / "val").glob("*.npz")) == want
+    assert not list((tmp_path / "train").glob("*.npz")) and not list((tmp_path / "test").glob("*.npz"))
+    for i in want:
+        assert (tmp_path / "val" / f"{i}.npz").read_bytes() == (tiny_dataset / "val" / f"{i}.npz").read_bytes(), i
+    assert m["counts"]["train"]["samples"] == 0 and m["counts"]["val"]["characters"] == len(want)
+    with pytest.raises(ValueError, match="unknown split"):
+        build_dataset(cfg, tmp_path / "bad", workers=1, progress=False, splits=("valid",))
+    assert not (tmp_path / "bad").exists()
+
+
 def test_missing_bvh_root_is_reported_not_silent(tmp_path, capsys):
     """A configured mocap folder that is absent is named on stderr and in the manifest's pose sources."""
     from autorig.data.build import describe_pose_sources, load_config

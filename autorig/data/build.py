@@ -964,14 +964,21 @@ def _stale(summary: dict) -> bool:
 
 
 def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, progress: bool = True,
-                  limit: int | None = None) -> dict:
+                  limit: int | None = None, splits: list[str] | tuple[str, ...] | None = None) -> dict:
     """Build (or resume) a dataset folder; returns the manifest.
 
     Finished shards (their ``.npz`` exists) are skipped, except rigged characters that an older
     builder wrote (:func:`_stale`), which are rebuilt; stale temporary files from a killed run
     are removed first. ``limit`` builds only the first N planned tasks
-    (benchmarks, smoke runs).
+    (benchmarks, smoke runs). ``splits`` builds only the planned characters of those splits
+    (e.g. ``("val", "test")`` to re-evaluate shipped weights without the training split's
+    hours); the plan, and so every shard, is the full build's, and a later run without
+    ``splits`` on the same folder adds the rest.
     """
+    if splits is not None:
+        bad = sorted(set(splits) - set(SPLITS))
+        if bad:
+            raise ValueError(f"unknown split(s) {', '.join(bad)}; choose from {', '.join(SPLITS)}")
     out_dir = Path(out_dir)
     for split in SPLITS:
         (out_dir / split).mkdir(parents=True, exist_ok=True)
@@ -984,6 +991,8 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
         print(f"build: optional character root not found, built without it: {root}", file=sys.stderr)
     if limit is not None:
         tasks = tasks[: int(limit)]
+    if splits is not None:
+        tasks = [t for t in tasks if t.split in set(splits)]
     redo = []
     for t in tasks:
         sp = _summary_path(out_dir, t)
