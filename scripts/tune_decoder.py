@@ -17,7 +17,9 @@ never read. With ``--facing``, FacingNet's facing (autorig/models/facingnet.py) 
 computed once per pose too and its weight ``w_facenet`` and the side-keeping reward
 ``w_side`` join the grid (``FACING_GRID``); the pipeline uses it when the weights folder
 holds that ``facingnet.pt``. ``--facing --cross`` tunes ``w_cross``, the cost of a limb pair whose
-chains swap sides part-way along, against ``w_facenet`` (``CROSS_GRID``). With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
+chains swap sides part-way along, against ``w_facenet`` (``CROSS_GRID``); ``--facing --elbow``
+tunes ``w_elbow``, the elbow cue of the side vote, against ``w_facenet``, with and without
+``centre_voxels`` (``ELBOW_GRID``). With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
 of the joint-height prior ``w_height`` (measured on the training split of ``--data`` when the
 checkpoint has none). ``--tta off`` skips the 8-view settings (and their 8 forward passes).
 The tuning data's manifest hash is recorded as ``tuned_data_manifest_hash``.
@@ -52,6 +54,12 @@ HEIGHT_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,
 #: (``w_cross``) against FacingNet's weight, on the settings the weld stage chose
 CROSS_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,), "w_side": (3.0,),
               "w_height": (0.5,), "w_facenet": (3.0, 5.0, 10.0), "w_cross": (0.0, 3.0, 10.0, 30.0)}
+#: the grid with --facing --elbow: the elbow cue's weight in the side vote (forearms bend forward)
+#: against FacingNet's, and centring the limb joints in their cross-sections (``centre_voxels``,
+#: autorig/models/joint_decode.py), on the settings the cross stage chose
+ELBOW_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,), "w_side": (3.0,),
+              "w_height": (0.5,), "w_cross": (30.0,), "w_facenet": (5.0, 10.0, 15.0),
+              "w_elbow": (0.0, 5.0, 10.0, 20.0), "centre_voxels": (0.0, 1.5)}
 
 
 def main(argv=None) -> int:
@@ -71,6 +79,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cross", action="store_true",
                     help="with --facing: tune the limb-crossing cost against FacingNet's weight (CROSS_GRID; "
                          "includes the joint-height prior, measured as with --height when missing)")
+    ap.add_argument("--elbow", action="store_true",
+                    help="with --facing: tune the elbow cue's weight against FacingNet's, with and without "
+                         "centring the limb joints (ELBOW_GRID; includes the height prior as --cross)")
     ap.add_argument("--tta", choices=("both", "off", "on"), default="both",
                     help="decoder settings with 8-view averaging off, on or both (on costs 8 forward passes)")
     args = ap.parse_args(argv)
@@ -91,10 +102,14 @@ def main(argv=None) -> int:
         from autorig.models.facingnet import facing_from_sdf
 
         facing_net = load_facingnet(args.facing)
-    if (args.height or args.cross) and facing_net is None:
-        print(f"tune_decoder: error: {'--cross' if args.cross else '--height'} needs --facing", file=sys.stderr)
+    flag = "--elbow" if args.elbow else "--cross" if args.cross else "--height" if args.height else None
+    if flag and facing_net is None:
+        print(f"tune_decoder: error: {flag} needs --facing", file=sys.stderr)
         return 1
-    grid = ((CROSS_GRID if args.cross else HEIGHT_GRID if args.height else FACING_GRID)
+    if sum((args.elbow, args.cross, args.height)) > 1:
+        print("tune_decoder: error: --elbow, --cross and --height each choose their own grid; give one", file=sys.stderr)
+        return 1
+    grid = ((ELBOW_GRID if args.elbow else CROSS_GRID if args.cross else HEIGHT_GRID if args.height else FACING_GRID)
             if facing_net is not None else GRID)
     ttas = {"both": (False, True), "off": (False,), "on": (True,)}[args.tta]
 
@@ -112,7 +127,7 @@ def main(argv=None) -> int:
             # checkpoints from before the skeleton decoder: measure the prior as the trainer would
             base["prior"] = prior_from_shards(list_shards(args.data, "train"))
             print("no bone-length prior in the checkpoint: measured on the training split of --data")
-        elif (args.height or args.cross) and not base["prior"].get("height_cost"):
+        elif (args.height or args.cross or args.elbow) and not base["prior"].get("height_cost"):
             # the checkpoint's own bone lengths stay; only the joint heights are measured
             base["prior"] = {**base["prior"],
                              "height_cost": prior_from_shards(list_shards(args.data, "train"))["height_cost"]}

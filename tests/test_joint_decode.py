@@ -31,16 +31,18 @@ _HALF = {
 }
 
 
-def figure(yaw: float = 0.0) -> np.ndarray:
-    """(22, 3) world joints of the test figure turned by ``yaw`` about the grid's vertical centre line."""
+def figure(yaw: float = 0.0, half: dict | None = None) -> np.ndarray:
+    """(22, 3) world joints of the test figure (``half``: its left half and centre line, _HALF by
+    default) turned by ``yaw`` about the grid's vertical centre line."""
+    half = half or _HALF
     J = np.zeros((22, 3))
     for j, n in enumerate(JOINT_NAMES):
         if n.startswith("Left") or n.startswith("Right"):
             side = 1.0 if n.startswith("Left") else -1.0
-            x, y, z = _HALF[n.replace("Left", "").replace("Right", "")]
+            x, y, z = half[n.replace("Left", "").replace("Right", "")]
             J[j] = (side * x, y, z)
         else:
-            J[j] = _HALF[n]
+            J[j] = half[n]
     c, s = np.cos(yaw), np.sin(yaw)
     Ry = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
     return J @ Ry.T + np.array([0.503, 0.0, 0.507])   # off the half-voxel grid: no tied peaks
@@ -294,6 +296,8 @@ def test_height_term_keeps_the_hips_out_of_the_head():
 
 _LEGS = ([JOINT_INDEX[n] for n in ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase")],
          [JOINT_INDEX[n] for n in ("RightUpLeg", "RightLeg", "RightFoot", "RightToeBase")])
+_ARMS = ([JOINT_INDEX[n] for n in ("LeftShoulder", "LeftArm", "LeftForeArm", "LeftHand")],
+         [JOINT_INDEX[n] for n in ("RightShoulder", "RightArm", "RightForeArm", "RightHand")])
 
 
 @settings(max_examples=40, deadline=None)
@@ -333,3 +337,108 @@ def test_crossing_term_keeps_each_leg_whole():
     on = decode(logp, DecodeParams(log_ratio_mean=mu, log_ratio_std=sd, w_len=0.3, w_cross=10.0))
     assert err_voxels(on, J).max() < 0.05
     assert DecodeParams.from_dict(params(w_cross=2.0, cross_parts="Leg").to_dict()).w_cross == 2.0
+
+
+@settings(max_examples=24, deadline=None)
+@given(st.floats(-np.pi, np.pi))
+def test_elbow_cue_points_forward_and_ignores_which_arm_is_which(yaw):
+    """Forearms bend forward: the cue of the test figure's arms agrees with its facing at any
+    yaw, is the same for either order of the two arms, and is zero for straight arms."""
+    from autorig.models.joint_decode import _elbow_cue
+
+    J = figure(yaw)
+    arms = np.stack([J[list(_ARMS[0])], J[list(_ARMS[1])]])
+    up = np.array([0.0, 1.0, 0.0])
+    forward = np.array([np.sin(yaw), 0.0, np.cos(yaw)])
+    cue = _elbow_cue(arms, up)
+    assert np.dot(cue, forward) > 0.9 * np.linalg.norm(cue) > 0
+    np.testing.assert_allclose(_elbow_cue(arms[::-1], up), cue, atol=1e-12)
+    straight = arms.copy()
+    straight[:, 2] = 0.5 * (straight[:, 1] + straight[:, 3])
+    assert np.linalg.norm(_elbow_cue(straight, up)) < 1e-9
+
+
+def test_elbow_cue_names_the_sides_when_the_legs_say_nothing():
+    """Straight legs with the toes pointing down give the knee/toe cue nothing to read, so
+    symmetric heatmaps leave the sides to chance across facings; bent elbows name them."""
+    half = {**_HALF, "Leg": (0.08, 0.25, 0.0), "ToeBase": (0.08, 0.04, 0.0), "ForeArm": (0.23, 0.70, -0.09)}
+    figs = [figure(y, half) for y in np.linspace(-np.pi, np.pi, 8, endpoint=False)]
+    mu, sd = bone_length_prior(figs[0][None])
+    prm = lambda **kw: DecodeParams(log_ratio_mean=mu, log_ratio_std=sd, **kw)
+    wrong = sum(int(err_voxels(decode(heatmaps(J, symmetric=True), prm()), J).max() > 1.0) for J in figs)
+    assert wrong >= 2                                                     # the contrast
+    for J in figs:
+        assert err_voxels(decode(heatmaps(J, symmetric=True), prm(w_elbow=10.0)), J).max() < 0.05
+
+
+def _cylinder(axis, rho_vox, R=40):
+    """An infinite cylinder of radius ``rho_vox`` voxels through the centre of an R^3 grid of
+    the unit cube: its exact SDF at the voxel centres, the grid's origin and voxel size."""
+    vs = 1.0 / R
+    c = (np.arange(R) + 0.5) * vs
+    P = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1) - 0.5
+    d = np.linalg.norm(P - (P @ axis)[..., None] * axis, axis=-1)
+    return (d - rho_vox * vs)[None], np.zeros((1, 3)), np.array([vs])
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1, 1), st.floats(0.0, 2.5), st.floats(0, 2 * np.pi),
+       st.floats(0.0, 0.5))
+def test_centre_joints_moves_a_joint_onto_the_limbs_axis_and_only_across_it(ax, ay, az, off_vox, phi, lam):
+    """An elbow up to 2.5 voxels off the axis of a cylindrical arm (its shoulder and hand on the
+    axis) comes back to within a voxel of it (the trilinear SDF is deepest at the voxel centres,
+    which need not lie on the axis); the move is across the bone and no longer than the disc's radius;
+    the other joints stay."""
+    from autorig.models.joint_decode import centre_joints
+
+    axis = np.array([ax, ay, az])
+    if np.linalg.norm(axis) < 0.1:
+        axis = np.array([0.0, 1.0, 0.0])
+    axis /= np.linalg.norm(axis)
+    sdf, origin, vs = _cylinder(axis, rho_vox=6.0)
+    e1 = np.cross(axis, [1.0, 0, 0] if abs(axis[0]) < 0.9 else [0, 0, 1.0])
+    e1 /= np.linalg.norm(e1)
+    perp = np.cos(phi) * e1 + np.sin(phi) * np.cross(axis, e1)
+    J = np.full((1, 22, 3), 0.5)
+    a, f, h = JOINT_INDEX["LeftArm"], JOINT_INDEX["LeftForeArm"], JOINT_INDEX["LeftHand"]
+    J[0, a], J[0, h] = 0.5 - 0.25 * axis, 0.5 + 0.25 * axis
+    J[0, f] = 0.5 + off_vox * vs[0] * perp
+    out = centre_joints(J, sdf, origin, vs, [f], radius_voxels=3.0, lam=lam)
+    np.testing.assert_array_equal(np.delete(out, f, axis=1), np.delete(J, f, axis=1))
+    shift = out[0, f] - J[0, f]
+    assert abs(np.dot(shift, axis)) < 1e-9 and np.linalg.norm(shift) <= 3.0 * vs[0] + 1e-12
+    dist = lambda p: np.linalg.norm((p - 0.5) - np.dot(p - 0.5, axis) * axis)
+    assert dist(out[0, f]) < 1.0 * vs[0]
+
+
+def test_centre_joints_leaves_a_joint_with_no_inside_point_and_decode_joints_applies_it():
+    """A joint outside the limb by more than the disc's radius stays where it is; decode_joints
+    with ``centre_voxels`` is decode_joints then centre_joints, and 0 leaves it off."""
+    from autorig.models.joint_decode import CENTRE_JOINTS, centre_joint_indices, centre_joints
+
+    axis = np.array([0.0, 1.0, 0.0])
+    sdf, origin, vs = _cylinder(axis, rho_vox=3.0)
+    J = np.full((1, 22, 3), 0.5)
+    J[0, JOINT_INDEX["LeftArm"], 1], J[0, JOINT_INDEX["LeftHand"], 1] = 0.25, 0.75
+    J[0, JOINT_INDEX["LeftForeArm"]] = (0.5 + 8 * vs[0], 0.5, 0.5)
+    out = centre_joints(J, sdf, origin, vs, [JOINT_INDEX["LeftForeArm"]], radius_voxels=3.0)
+    np.testing.assert_array_equal(out, J)
+    assert centre_joint_indices("ForeArm,Neck") == sorted([JOINT_INDEX["LeftForeArm"], JOINT_INDEX["RightForeArm"],
+                                                           JOINT_INDEX["Neck"]])
+    with pytest.raises(ValueError, match="unknown joint"):
+        centre_joint_indices("Elbow")
+
+    Jf = figure(0.3)
+    logits = torch.from_numpy(heatmaps(Jf))[None]
+    P = np.stack(np.meshgrid(*(np.arange(R) + 0.5,) * 3, indexing="ij"), -1) * VS
+    # a body: the union of balls of 0.04 around the figure's joints and bone midpoints
+    pts = np.concatenate([Jf, 0.5 * (Jf + Jf[[max(p, 0) for p in range(22)]])])
+    body = torch.from_numpy((np.linalg.norm(P[..., None, :] - pts, axis=-1).min(-1) - 0.04).astype(np.float32))[None]
+    cfg = {**params().to_dict(), "method": "skeleton"}
+    plain = decode_joints(logits, body, ORIGIN[None], np.array([VS]), R, cfg)
+    on = decode_joints(logits, body, ORIGIN[None], np.array([VS]), R, {**cfg, "centre_voxels": 1.5})
+    want = centre_joints(plain, body.numpy(), ORIGIN[None], np.array([VS]), centre_joint_indices(CENTRE_JOINTS), 1.5)
+    np.testing.assert_allclose(on, want)
+    assert not np.allclose(on, plain)
+    np.testing.assert_array_equal(decode_joints(logits, body, ORIGIN[None], np.array([VS]), R,
+                                                {**cfg, "centre_voxels": 0.0}), plain)

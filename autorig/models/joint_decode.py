@@ -26,6 +26,10 @@ choice over the kinematic tree):
 (A term for bones leaving the mesh, from the SDF along each segment, was tried and
 made validation MPJPE worse: 0.065 vs 0.063 with the first release's network.)
 
+After the choice, ``centre_voxels`` moves the limb joints and the neck to the deepest point
+of their cross-section nearby (:func:`centre_joints`): the heatmaps are half the input's
+resolution, and an artist's joint sits in the middle of the limb.
+
 The spine (Hips .. Head) is chosen by dynamic programming along the chain; each limb
 (4 joints, (2k)^4 combinations) is scored exhaustively given the spine, and the limb
 pairs are then chosen jointly among their best few combinations. Everything is a pure
@@ -39,7 +43,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autorig.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
+from autorig.skeleton import CHILDREN, JOINT_INDEX, NUM_JOINTS, PARENTS
 
 SPINE: tuple[int, ...] = tuple(JOINT_INDEX[n] for n in ("Hips", "Spine", "Spine1", "Spine2", "Neck", "Head"))
 LIMBS: dict[str, tuple[int, ...]] = {
@@ -69,6 +73,7 @@ class DecodeParams:
     w_out: float = 0.0               # cost of a bone by the share of it outside the volume
     w_height: float = 0.0            # cost of a peak by how rarely its joint sits at that height
     w_cross: float = 0.0             # cost of a limb pair whose chains swap sides part-way along
+    w_elbow: float = 0.0             # weight of the elbow cue (forearms bend forward) in the side vote
     cross_parts: str = "Arm,Leg"     # the limbs w_cross applies to
     overlap_voxels: float = 1.5      # heatmap voxels: closer than this counts as the same peak
     limb_keep: int = 24              # best combinations per limb kept for the left/right pairing
@@ -337,6 +342,22 @@ def _facing_cue(legs: np.ndarray, up: np.ndarray) -> np.ndarray:
     return v - np.dot(v, up) * up
 
 
+def _elbow_cue(arms: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Which way the body faces, from two unlabelled arm chains: an elbow flexes forward, so
+    the forearm leaves the line of the upper arm towards the front.
+
+    Args:
+        arms: (2, 4, 3) Shoulder, Arm, ForeArm, Hand of both arms; up: (3,) unit torso axis.
+    Returns:
+        (3,) cue vector perpendicular to ``up`` (0 for straight arms).
+    """
+    u = arms[:, 2] - arms[:, 1]
+    u = u / np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
+    f = arms[:, 3] - arms[:, 2]
+    v = (f - (f * u).sum(-1, keepdims=True) * u).sum(0)
+    return v - np.dot(v, up) * up
+
+
 def _crossing(pos: np.ndarray, up: np.ndarray) -> np.ndarray:
     """How far two chains swap sides part-way along, for every pair of candidate chains.
 
@@ -468,6 +489,9 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         pairs[part] = dict(left=left, right=right, A=pool[rows, combos[a]], B=pool[rows, combos[b]],
                            pa=pos[a], pb=pos[b], net=as_left - as_right)
     cue = _facing_cue(np.stack([pairs["Leg"]["pa"], pairs["Leg"]["pb"]]), up) / max(torso, 1e-9)
+    if prm.w_elbow:
+        cue = cue + (prm.w_elbow / max(prm.w_face, 1e-9)) * _elbow_cue(
+            np.stack([pairs["Arm"]["pa"], pairs["Arm"]["pb"]]), up) / max(torso, 1e-9)
     net_face = prm.w_facenet * f_perp if f_perp is not None else np.zeros(3)
     # The side of a chain is read at its second joint: the upper arm for arms, the knee
     # for legs. The hip joints sit ~0.1 of height apart and the heatmaps place them
@@ -482,6 +506,96 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         out[list(p["left"])] = lo
         out[list(p["right"])] = ro
     return refine_peaks(logp, out)
+
+
+#: the joints :func:`centre_joints` moves by default (both sides of each limb name): on the real
+#: validation characters the spine, head, hips and toes gained nothing or lost (stage centre)
+CENTRE_JOINTS = "Arm,ForeArm,Hand,Leg,Foot,Neck"
+
+
+def centre_joint_indices(names: str) -> list[int]:
+    """Joint indices of a comma-separated list: a skeleton name, or a limb name without its
+    side (``"ForeArm"``: both forearms)."""
+    out = []
+    for n in (x.strip() for x in str(names).split(",") if x.strip()):
+        found = [JOINT_INDEX[n]] if n in JOINT_INDEX else [JOINT_INDEX[s + n] for s in ("Left", "Right")
+                                                           if s + n in JOINT_INDEX]
+        if not found:
+            raise ValueError(f"centre_joints: unknown joint {n!r}")
+        out += found
+    return sorted(set(out))
+
+
+def section_normals(joints: np.ndarray) -> np.ndarray:
+    """The bone direction through every joint: the bisector of the incoming and outgoing bone
+    for a joint with one child, the incoming bone for a leaf or a branching joint (Spine2, Hips:
+    their own child stands in for the root).
+
+    Args:
+        joints: (B, 22, 3).
+    Returns:
+        (B, 22, 3) unit vectors.
+    """
+    j = np.asarray(joints, dtype=np.float64)
+    unit = lambda v: v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+    out = np.zeros_like(j)
+    for k in range(NUM_JOINTS):
+        inc = unit(j[:, k] - j[:, PARENTS[k]]) if PARENTS[k] >= 0 else None
+        if len(CHILDREN[k]) == 1:
+            outg = unit(j[:, CHILDREN[k][0]] - j[:, k])
+            out[:, k] = outg if inc is None else unit(inc + outg)
+        else:
+            out[:, k] = inc if inc is not None else unit(j[:, CHILDREN[k][0]] - j[:, k])
+    return out
+
+
+def centre_joints(joints, sdf, origin, voxel_size, which, radius_voxels: float, lam: float = 0.3,
+                  rings: int = 4, spokes: int = 16) -> np.ndarray:
+    """Move joints towards the middle of their limb: each joint in ``which`` goes to the point of
+    its cross-section disc (perpendicular to :func:`section_normals`, radius ``radius_voxels``
+    input voxels, sampled on ``rings`` x ``spokes`` points and its centre) whose depth inside the
+    surface less ``lam`` times the shift is largest. A joint whose disc has no point inside
+    stays. Depth is the trilinear SDF; ``lam`` < 1 makes a move pay for itself in depth.
+
+    Args:
+        joints: (B, 22, 3) network frame; sdf: (B, R, R, R) signed distances (negative inside)
+            at the voxel centres of the grids ``origin`` (B, 3), ``voxel_size`` (B,).
+        which: joint indices to move.
+    Returns:
+        (B, 22, 3) float64: the moved joints (the others unchanged); every shift is
+        perpendicular to the joint's section normal and at most the disc's radius.
+    """
+    from scipy.ndimage import map_coordinates
+
+    j = np.array(joints, dtype=np.float64)
+    which = list(which)
+    if not which or radius_voxels <= 0:
+        return j
+    sdf = np.asarray(sdf.cpu() if hasattr(sdf, "cpu") else sdf, dtype=np.float64)
+    origin = np.asarray(origin, dtype=np.float64).reshape(-1, 3)
+    vs = np.asarray(voxel_size, dtype=np.float64).reshape(-1)
+    n = section_normals(j)[:, which]                                            # (B, K, 3)
+    helper = np.where(np.abs(n[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
+    e1 = np.cross(n, helper)
+    e1 /= np.linalg.norm(e1, axis=-1, keepdims=True)
+    e2 = np.cross(n, e1)
+    r = np.linspace(0.0, 1.0, rings + 1)[1:]
+    th = np.linspace(0.0, 2 * np.pi, spokes, endpoint=False)
+    cr = np.concatenate([[0.0], np.repeat(r, spokes)])                          # (P,)
+    ca = np.concatenate([[0.0], np.tile(np.cos(th), rings)])
+    sa = np.concatenate([[0.0], np.tile(np.sin(th), rings)])
+    for b in range(len(j)):
+        rad = float(radius_voxels) * vs[b]
+        off = rad * cr[None, :, None] * (ca[None, :, None] * e1[b][:, None] + sa[None, :, None] * e2[b][:, None])
+        pts = j[b, which][:, None] + off                                        # (K, P, 3)
+        g = (pts.reshape(-1, 3) - origin[b]) / vs[b] - 0.5
+        depth = -map_coordinates(sdf[b], g.T, order=1, mode="nearest").reshape(pts.shape[:2])
+        score = depth - lam * rad * cr[None, :]
+        best = np.argmax(score, axis=1)
+        k = np.arange(len(which))
+        ok = depth[k, best] > 0
+        j[b, np.asarray(which)[ok]] = pts[k[ok], best[ok]]
+    return j
 
 
 def decode_params(cfg: dict | None) -> DecodeParams:
@@ -503,6 +617,8 @@ def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | 
         origin: (B, 3) array; voxel_size: (B,) array (input grid).
         facing: (B, 3) FacingNet forward directions (:func:`autorig.models.facingnet.predict_facing`),
             or None; used by the skeleton decoder when ``cfg['w_facenet']`` or ``cfg['w_side']`` is set.
+        ``cfg['centre_voxels']`` > 0 then centres ``cfg['centre_joints']`` in their limbs
+        (:func:`centre_joints`, with ``cfg['centre_lam']``), whatever the method.
     Returns:
         (B, 22, 3) float64.
     """
@@ -530,4 +646,8 @@ def decode_joints(logits, sdf, origin, voxel_size, resolution: int, cfg: dict | 
                         for b in range(len(logp))])
     else:
         raise ValueError(f"unknown decode method {method!r} (argmax | skeleton)")
-    return heatmap_to_world(idx, origin, vs, resolution)
+    out = heatmap_to_world(idx, origin, vs, resolution)
+    if float(cfg.get("centre_voxels", 0.0)) > 0:
+        out = centre_joints(out, sdf, origin, vs, centre_joint_indices(cfg.get("centre_joints", CENTRE_JOINTS)),
+                            float(cfg["centre_voxels"]), float(cfg.get("centre_lam", 0.3)))
+    return out
