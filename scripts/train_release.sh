@@ -24,13 +24,18 @@
 #      with the limb-crossing cost against FacingNet's weight (tune_decoder.py --cross, with
 #      stage 4's FacingNet and this stage's), RotNet fine-tuned from stage 4 on the chosen
 #      decoder's predictions, and the export.
+#   6. elbow: no training; stage 5's networks kept, the decoder tuned again with the elbow cue
+#      of the side vote against FacingNet's weight, with and without centring the limb joints in
+#      their cross-sections (tune_decoder.py --elbow; only the validation split is read), and the
+#      export.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   STAGES       which stages to run (default "base finetune refine weld cross"); BASE_WEIGHTS=DIR with
+#   STAGES       which stages to run (default "base finetune refine weld cross elbow"); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
-#                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder
+#                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
+#                REFINE_RUNS, WELD_RUNS, CROSS_RUNS those of stages 3-5 for the stages after them
 #   LIMIT        characters of each data config to build (default: all)
 #   THREADS      torch threads per trainer
 set -euo pipefail
@@ -38,7 +43,7 @@ cd "$(dirname "$0")/.."
 ROOT=${1:-datasets}
 RUNS=${2:-runs/release}
 THREADS=${THREADS:-1}
-STAGES=${STAGES:-base finetune refine weld cross}
+STAGES=${STAGES:-base finetune refine weld cross elbow}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
@@ -198,4 +203,18 @@ if [[ " $STAGES " == *" cross "* ]]; then
   rotnet_on_predictions "$R5" "$FN" "$R4/rotnet/best.pt"
   python scripts/export_weights.py --jointnet "$R5/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
     --skinnet "$R5/skinnet/best.pt" --facingnet "$FN" --out autorig/weights
+fi
+
+if [[ " $STAGES " == *" elbow "* ]]; then
+  R5=${CROSS_RUNS:-$RUNS/cross}
+  R6="$RUNS/elbow"
+  DATA="$ROOT/cpu_real"
+  FN5=$(cat "$R5/facing_chosen.txt")            # the FacingNet stage 5 shipped
+  mkdir -p "$R6/jointnet"
+  # the validation split is all this stage reads (a no-op where the earlier stages built the folder)
+  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" --splits val "${LIMIT_ARG[@]}"
+  python scripts/tune_decoder.py --checkpoint "$R5/jointnet/tuned.pt" --facing "$FN5" --elbow --tta off \
+    --data "$DATA" --samples 300 --out "$R6/jointnet/tuned.pt" | tee "$R6/tune.log"
+  python scripts/export_weights.py --jointnet "$R6/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
+    --skinnet "$R5/skinnet/best.pt" --facingnet "$FN5" --out autorig/weights
 fi
