@@ -17,6 +17,7 @@ and the real characters apart, ``val/kind_mean/*`` their mean.
 """
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -78,6 +79,11 @@ def main(argv=None) -> int:
     seed_everything(int(cfg["seed"]) + rt.rank)
     dc, ac, tc, mc = cfg["data"], cfg["augment"], cfg["train"], cfg["model"]
     out_dir = Path(cfg["out_dir"])
+    # the checkpoint's config then says which predictions (file, SHA-256, data hash) made the
+    # features, not only the folder they were in
+    for key in ("predicted_features", "val_predicted_features"):
+        if ac.get(key) and (Path(ac[key]) / "provenance.json").is_file():
+            ac[f"{key}_provenance"] = json.loads((Path(ac[key]) / "provenance.json").read_text())
 
     # ------------------------------------------------------------------ data
     train_shards = list_shards(dc["root"], dc["train_split"])[: dc.get("max_shards")]

@@ -7,6 +7,7 @@ ground-truth joints must agree with them where a bone is in sight.
 from __future__ import annotations
 
 import io
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -134,8 +135,9 @@ def test_a_folder_of_other_predictions_is_refused_not_mixed(synth, tmp_path):
 
 
 def test_train_skinnet_on_predicted_features_validates_on_them(synth, tmp_path):
-    """augment.predicted_features / val_predicted_features: the trainer runs on them and
-    reports the validation on the predicted joints (valpf_*) beside the usual one."""
+    """augment.predicted_features / val_predicted_features: the trainer runs on them, reports
+    the validation on the predicted joints (valpf_*) beside the usual one, and its checkpoint's
+    config carries each folder's provenance.json."""
     import csv
     import os
 
@@ -158,6 +160,11 @@ def test_train_skinnet_on_predicted_features_validates_on_them(synth, tmp_path):
     with open(out / "metrics.csv", newline="") as f:
         row = list(csv.DictReader(f))[-1]
     assert float(row["valpf_loss"]) != float(row["val_loss"])
+    from autorig.train.checkpoint import load_checkpoint
+
+    aug = load_checkpoint(out / "last.pt")["config"]["augment"]
+    for key, split in (("predicted_features", "train"), ("val_predicted_features", "val")):
+        assert aug[f"{key}_provenance"] == json.loads((feats[split] / "provenance.json").read_text())
 
 
 @pytest.mark.parametrize("k", [1, 2, 3, 5])
