@@ -18,8 +18,8 @@ computed once per pose too and its weight ``w_facenet`` and the side-keeping rew
 ``w_side`` join the grid (``FACING_GRID``); the pipeline uses it when the weights folder
 holds that ``facingnet.pt``. ``--facing --cross`` tunes ``w_cross``, the cost of a limb pair whose
 chains swap sides part-way along, against ``w_facenet`` (``CROSS_GRID``); ``--facing --elbow``
-tunes ``w_elbow``, the elbow cue of the side vote, against ``w_facenet``, with and without
-``centre_voxels`` (``ELBOW_GRID``). With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
+tunes ``w_elbow``, the elbow cue of the side vote, and ``centre_voxels`` against ``w_len``
+(``ELBOW_GRID``). With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
 of the joint-height prior ``w_height`` (measured on the training split of ``--data`` when the
 checkpoint has none). ``--tta off`` skips the 8-view settings (and their 8 forward passes).
 The tuning data's manifest hash is recorded as ``tuned_data_manifest_hash``.
@@ -55,10 +55,13 @@ HEIGHT_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,
 CROSS_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,), "w_side": (3.0,),
               "w_height": (0.5,), "w_facenet": (3.0, 5.0, 10.0), "w_cross": (0.0, 3.0, 10.0, 30.0)}
 #: the grid with --facing --elbow: the elbow cue's weight in the side vote (forearms bend forward)
-#: against FacingNet's, and centring the limb joints in their cross-sections (``centre_voxels``,
-#: autorig/models/joint_decode.py), on the settings the cross stage chose
-ELBOW_GRID = {"w_len": (3.0,), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,), "w_side": (3.0,),
-              "w_height": (0.5,), "w_cross": (30.0,), "w_facenet": (5.0, 10.0, 15.0),
+#: and centring the limb joints in their cross-sections (``centre_voxels``,
+#: autorig/models/joint_decode.py) against the bone-length prior's weight, which the earlier
+#: stages had fixed at 3 (an ad hoc sweep on cached heatmaps with the two new terms on gave 0.0504,
+#: 0.0499, 0.0495, 0.0503, 0.0510 at w_len 0.1, 0.2, 0.3, 0.5, 1), on the cross stage's other
+#: settings (w_facenet 10 beat 5 and 15 with the elbow cue in a first run of this grid)
+ELBOW_GRID = {"w_len": (0.2, 0.3, 0.5, 1.0, 3.0), "w_face": (10.0,), "w_overlap": (5.0,), "k": (4,),
+              "w_side": (3.0,), "w_height": (0.5,), "w_cross": (30.0,), "w_facenet": (10.0,),
               "w_elbow": (0.0, 5.0, 10.0, 20.0), "centre_voxels": (0.0, 1.5)}
 
 
@@ -80,8 +83,8 @@ def main(argv=None) -> int:
                     help="with --facing: tune the limb-crossing cost against FacingNet's weight (CROSS_GRID; "
                          "includes the joint-height prior, measured as with --height when missing)")
     ap.add_argument("--elbow", action="store_true",
-                    help="with --facing: tune the elbow cue's weight against FacingNet's, with and without "
-                         "centring the limb joints (ELBOW_GRID; includes the height prior as --cross)")
+                    help="with --facing: tune the elbow cue's weight and centring the limb joints against "
+                         "the bone-length prior's weight (ELBOW_GRID; includes the height prior as --cross)")
     ap.add_argument("--tta", choices=("both", "off", "on"), default="both",
                     help="decoder settings with 8-view averaging off, on or both (on costs 8 forward passes)")
     args = ap.parse_args(argv)

@@ -483,7 +483,7 @@ def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
     dec = load_checkpoint(out2)["config"]["decode"]
     assert dec["w_cross"] in mod.CROSS_GRID["w_cross"] and dec["w_height"] == 0.5
     np.testing.assert_allclose(dec["prior"]["height_cost"], cost)
-    # --elbow: the elbow cue against w_facenet, with and without centring; one grid at a time
+    # --elbow: the elbow cue and centring against w_len; one grid at a time
     out3 = tmp_path / "e.pt"
     assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(out3),
                      "--facing", str(fck), "--elbow", "--cross"]) == 1
@@ -491,7 +491,7 @@ def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
     assert mod.main(["--checkpoint", str(ck), "--data", str(root), "--samples", "1", "--out", str(out3),
                      "--facing", str(fck), "--elbow", "--tta", "off"]) == 0
     text = capsys.readouterr().out
-    assert sum("'w_elbow'" in line and "'centre_voxels'" in line for line in text.splitlines()) == 24
+    assert sum("'w_elbow'" in line and "'centre_voxels'" in line for line in text.splitlines()) == 40
     dec = load_checkpoint(out3)["config"]["decode"]
     assert dec["w_elbow"] in mod.ELBOW_GRID["w_elbow"] and dec["centre_voxels"] in mod.ELBOW_GRID["centre_voxels"]
     assert dec["w_cross"] == 30.0
