@@ -24,10 +24,9 @@
 #      with the limb-crossing cost against FacingNet's weight (tune_decoder.py --cross, with
 #      stage 4's FacingNet and this stage's), RotNet fine-tuned from stage 4 on the chosen
 #      decoder's predictions, and the export.
-#   6. elbow: no training; stage 5's networks kept, the decoder tuned again with the elbow cue
-#      of the side vote against FacingNet's weight, with and without centring the limb joints in
-#      their cross-sections (tune_decoder.py --elbow; only the validation split is read), and the
-#      export.
+#   6. elbow: no training; stage 5's networks kept, the decoder tuned again: the elbow cue of
+#      the side vote and centring the limb joints in their cross-sections, against the bone-length
+#      prior's weight (tune_decoder.py --elbow; only the validation split is read), and the export.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
