@@ -497,6 +497,69 @@ def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
     assert dec["w_cross"] == 30.0
 
 
+def _diagnose_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("diagnose_decoder", REPO / "scripts" / "diagnose_decoder.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_limb_outcomes_tell_swaps_from_duplicates_and_strays():
+    """A knee on the other knee with its partner right is a swap, both knees on one is a
+    duplicate, a knee on neither is elsewhere; a joint a rule placed is not scored."""
+    from autorig.skeleton import JOINT_INDEX as J
+
+    mod = _diagnose_module()
+    gt = np.zeros((NUM_JOINTS, 3))
+    for n, x in (("LeftLeg", 0.1), ("RightLeg", -0.1), ("LeftFoot", 0.1), ("RightFoot", -0.1),
+                 ("LeftForeArm", 0.3), ("RightForeArm", -0.3), ("LeftHand", 0.5), ("RightHand", -0.5)):
+        gt[J[n]] = (x, 0.0, 0.0)
+    keep = np.ones(NUM_JOINTS, dtype=bool)
+    pred = gt.copy()
+    pred[J["LeftLeg"]] = gt[J["RightLeg"]]                        # left knee on the right knee: dup
+    pred[J["LeftFoot"]], pred[J["RightFoot"]] = gt[J["RightFoot"]], gt[J["LeftFoot"]]   # swap both
+    pred[J["LeftHand"]] = (0.5, 0.4, 0.0)                         # on neither hand
+    got = dict(((p, side), k) for (p, k), side in zip(mod.limb_outcomes(pred, gt, 1.0, keep), [0, 1] * 4))
+    assert got[("Leg", 0)] == "dup" and got[("Leg", 1)] == "ok"
+    assert got[("Foot", 0)] == "swap" and got[("Foot", 1)] == "swap"
+    assert got[("ForeArm", 0)] == "ok" and got[("Hand", 0)] == "elsewhere" and got[("Hand", 1)] == "ok"
+    keep[J["LeftHand"]] = False
+    assert ("Hand", "elsewhere") not in mod.limb_outcomes(pred, gt, 1.0, keep)
+
+
+def test_diagnose_decoder_reports_both_kinds_and_every_character(tmp_path, capsys):
+    from autorig.models.facingnet import FacingNet
+    from autorig.train.checkpoint import make_state, save_checkpoint
+
+    _, root, ck = _tune_decoder_setup(
+        tmp_path, loss={"symmetric_pairs": True},
+        decode={"method": "skeleton", "w_facenet": 3.0, "prior": {"log_ratio_mean": [0.0] * NUM_JOINTS,
+                                                                  "log_ratio_std": [1.0] * NUM_JOINTS}})
+    fn = FacingNet(width=2, hidden=8, resolution=16)
+    fck = tmp_path / "fn.pt"
+    save_checkpoint(fck, make_state(net="facingnet", model=fn, step=1, epoch=0,
+                                    config={"net": "facingnet", "model": dict(fn.hparams)}))
+    mod = _diagnose_module()
+    out = tmp_path / "r.json"
+    assert mod.main(["--checkpoint", str(ck), "--facing", str(fck), "--data", str(root), "--out", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    shards = sorted((root / "val").glob("*.npz"))
+    assert set(rep["kinds"]) == {"anny", "real"} and len(rep["characters"]) == len(shards)
+    assert sum(f["poses"] for f in rep["kinds"].values()) == sum(f["poses"] for f in rep["characters"].values())
+    for f in rep["kinds"].values():
+        assert f["mpjpe"] > 0 and f["oracle"] > 0 and "true_facing" in f and 0 <= f["agree_facingnet"] <= 1
+        for shares in f["limbs"].values():
+            assert all(0 <= v <= 1 for v in shares.values()) and sum(shares.values()) <= 1 + 1e-9
+    assert "anny" in capsys.readouterr().out
+    # bad input: one line, exit 1, nothing written
+    bad = tmp_path / "bad.json"
+    assert mod.main(["--checkpoint", str(fck), "--data", str(root), "--out", str(bad)]) == 1
+    err = capsys.readouterr().err
+    assert err.startswith("diagnose_decoder: error:") and err.strip().count("\n") == 0 and not bad.exists()
+
+
 # ------------------------------------------------------------------------------------ evaluation
 
 
