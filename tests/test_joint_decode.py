@@ -369,6 +369,8 @@ def test_elbow_cue_names_the_sides_when_the_legs_say_nothing():
     assert wrong >= 2                                                     # the contrast
     for J in figs:
         assert err_voxels(decode(heatmaps(J, symmetric=True), prm(w_elbow=10.0)), J).max() < 0.05
+        # its own weight: the elbow cue counts without the knee/toe cue too
+        assert err_voxels(decode(heatmaps(J, symmetric=True), prm(w_elbow=10.0, w_face=0.0)), J).max() < 0.05
 
 
 def _cylinder(axis, rho_vox, R=40):

@@ -489,10 +489,13 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         pairs[part] = dict(left=left, right=right, A=pool[rows, combos[a]], B=pool[rows, combos[b]],
                            pa=pos[a], pb=pos[b], net=as_left - as_right)
     cue = _facing_cue(np.stack([pairs["Leg"]["pa"], pairs["Leg"]["pb"]]), up) / max(torso, 1e-9)
+    # every facing cue in one vector: knees and toes, forearms, FacingNet
+    facing_vote = prm.w_face * cue
     if prm.w_elbow:
-        cue = cue + (prm.w_elbow / max(prm.w_face, 1e-9)) * _elbow_cue(
+        facing_vote = facing_vote + prm.w_elbow * _elbow_cue(
             np.stack([pairs["Arm"]["pa"], pairs["Arm"]["pb"]]), up) / max(torso, 1e-9)
-    net_face = prm.w_facenet * f_perp if f_perp is not None else np.zeros(3)
+    if f_perp is not None:
+        facing_vote = facing_vote + prm.w_facenet * f_perp
     # The side of a chain is read at its second joint: the upper arm for arms, the knee
     # for legs. The hip joints sit ~0.1 of height apart and the heatmaps place them
     # least well, so reading legs at the hips named them wrong in 19% of anny validation
@@ -501,7 +504,7 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
         p = pairs[part]
         lateral = p["pa"][lateral_at] - p["pb"][lateral_at]      # from B to A
         forward_if_a_left = np.cross(lateral / max(np.linalg.norm(lateral), 1e-9), up)
-        vote = p["net"] + float(np.dot(forward_if_a_left, prm.w_face * cue + net_face))
+        vote = p["net"] + float(np.dot(forward_if_a_left, facing_vote))
         lo, ro = (p["A"], p["B"]) if vote >= 0 else (p["B"], p["A"])
         out[list(p["left"])] = lo
         out[list(p["right"])] = ro
