@@ -115,13 +115,11 @@ def main(argv=None) -> int:
     from autorig.models.jointnet import heatmap_spec, occupancy_mask, tta_logits
     from autorig.skeleton import FLIP_PERMUTATION
     from autorig.train.checkpoint import load_checkpoint
-    from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards
+    from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards, spread_per_kind
 
     torch.set_num_threads(args.threads)
     try:
-        state = load_checkpoint(args.checkpoint)
-        if state.get("net") != "jointnet":
-            raise AutorigError(f"{args.checkpoint} is not a JointNet checkpoint")
+        state = load_checkpoint(args.checkpoint, net="jointnet")
         model = load_model(state)
         dec = dict(model.decode)
         facing_net = None
@@ -145,12 +143,7 @@ def main(argv=None) -> int:
     true_cfg = {**dec, "w_facenet": 1000.0, "w_face": 0.0, "w_elbow": 0.0}
     flip = list(FLIP_PERMUTATION)
 
-    kind_of_item = np.array([ds.kinds[s] for s, _ in ds.index])
-    picks = []
-    for code in range(len(KIND_NAMES)):
-        items = np.nonzero(kind_of_item == code)[0]
-        if len(items):
-            picks += [int(items[j]) for j in np.linspace(0, len(items) - 1, min(args.samples, len(items))).astype(int)]
+    picks = spread_per_kind([ds.kinds[s] for s, _ in ds.index], args.samples)
     rows = []
     for i in picks:
         b = ds[i]

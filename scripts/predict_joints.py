@@ -59,9 +59,7 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(args.threads)
     try:
-        state = load_checkpoint(args.checkpoint)
-        if state.get("net") != "jointnet":
-            raise AutorigError(f"{args.checkpoint} is not a JointNet checkpoint")
+        state = load_checkpoint(args.checkpoint, net="jointnet")
         shards = list_shards(args.data, args.split)
         if not shards:
             raise AutorigError(f"no {args.split} shards under {args.data}")

@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     from autorig.models.joint_decode import decode_joints, prior_from_shards
     from autorig.models.jointnet import tta_logits
     from autorig.train.checkpoint import load_checkpoint, manifest_hash, save_checkpoint
-    from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards
+    from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards, spread_per_kind
 
     torch.set_num_threads(args.threads)
     facing_net = None
@@ -118,9 +118,7 @@ def main(argv=None) -> int:
 
     def tune(path: str):
         """Best (val MPJPE, decode config, checkpoint state) for one checkpoint."""
-        state = load_checkpoint(path)
-        if state.get("net") != "jointnet":
-            raise AutorigError(f"{path} is not a JointNet checkpoint")
+        state = load_checkpoint(path, net="jointnet")
         model = load_model(state)
         base = dict(model.decode)
         R = int(model.hparams["resolution"])
@@ -138,12 +136,7 @@ def main(argv=None) -> int:
 
         # -------------------------------------------------------------- heatmaps, once
         cache = []
-        kind_of_item = np.array([ds.kinds[s] for s, _ in ds.index])
-        picks = []
-        for code in range(len(KIND_NAMES)):
-            items = np.nonzero(kind_of_item == code)[0]
-            if len(items):
-                picks += [int(items[k]) for k in np.linspace(0, len(items) - 1, min(args.samples, len(items))).astype(int)]
+        picks = spread_per_kind([ds.kinds[s] for s, _ in ds.index], args.samples)
         for i in picks:
             b = ds[int(i)]
             x = torch.from_numpy(b["input"])[None]

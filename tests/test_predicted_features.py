@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _synthetic_shards import make_dataset  # noqa: E402
@@ -178,3 +180,21 @@ def test_shard_parts_cover_the_shards_once(k):
     for bad in ("2/2", "-1/2", "x", "1/2/3"):
         with pytest.raises(ValueError, match="expected I/K"):
             shard_part(shards, bad)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(0, 2), max_size=40), st.integers(1, 12))
+def test_spread_per_kind_takes_each_kind_alike_from_first_to_last(kinds, n):
+    """Up to n distinct items of every kind, all of that kind, its first and last among them
+    when n >= 2, and none of a kind that has no items."""
+    from autorig.train.datasets import spread_per_kind
+
+    got = spread_per_kind(kinds, n)
+    assert len(got) == len(set(got))
+    for code in set(kinds):
+        items = [i for i, k in enumerate(kinds) if k == code]
+        mine = [i for i in got if kinds[i] == code]
+        assert len(mine) == min(n, len(items)) and set(mine) <= set(items)
+        if n >= 2:
+            assert items[0] in mine and items[-1] in mine
+    assert all(0 <= i < len(kinds) for i in got)

@@ -122,16 +122,25 @@ def save_checkpoint(path: str | Path, state: dict) -> Path:
     return path
 
 
-def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict:
+#: how the error lines name each network's checkpoints
+NET_NAMES = {"jointnet": "JointNet", "rotnet": "RotNet", "skinnet": "SkinNet", "facingnet": "FacingNet"}
+
+
+def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu", net: str | None = None) -> dict:
+    """A checkpoint's state (``weights_only``). With ``net``, a checkpoint of another network is
+    refused (InputError "... is not a JointNet checkpoint")."""
     from autorig.errors import InputError
 
     path = Path(path)
     if not path.is_file():
         raise InputError(f"checkpoint not found: {path}")
     try:
-        return torch.load(path, map_location=map_location, weights_only=True)
+        state = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # corrupt or foreign file: one clear line, not a traceback
         raise InputError(f"{path}: not a readable autorig checkpoint ({type(e).__name__}: {e})") from None
+    if net is not None and (not isinstance(state, dict) or state.get("net") != net):
+        raise InputError(f"{path} is not a {NET_NAMES.get(net, net)} checkpoint")
+    return state
 
 
 def make_state(*, net: str, model, optimizer=None, scheduler=None, scaler=None, step: int, epoch: int,

@@ -77,6 +77,23 @@ def shard_part(shards: list[Path], spec: str | None) -> list[Path]:
     return shards[i::k]
 
 
+def spread_per_kind(kinds, n: int) -> list[int]:
+    """Item indices: for every source kind (``KIND_NAMES`` code) up to ``n`` of its items, spread
+    evenly from its first to its last, so that each kind counts alike however many it has
+    (the decoder scripts' ``--samples``).
+
+    Args:
+        kinds: (N,) the kind code of every item.
+    """
+    kinds = np.asarray(kinds)
+    out: list[int] = []
+    for code in range(len(KIND_NAMES)):
+        items = np.nonzero(kinds == code)[0]
+        if len(items):
+            out += [int(items[j]) for j in np.linspace(0, len(items) - 1, min(int(n), len(items))).astype(int)]
+    return out
+
+
 def list_shards(root: str | Path, split: str) -> list[Path]:
     from autorig.errors import InputError
 
