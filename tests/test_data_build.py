@@ -190,6 +190,8 @@ def test_split_subset_build_writes_the_full_builds_shards(tiny_dataset, tmp_path
     with pytest.raises(ValueError, match="unknown split"):
         build_dataset(cfg, tmp_path / "bad", workers=1, progress=False, splits=("valid",))
     assert not (tmp_path / "bad").exists()
+    with pytest.raises(ValueError, match="none given"):
+        build_dataset(cfg, tmp_path / "bad", workers=1, progress=False, splits=())
 
 
 def test_missing_bvh_root_is_reported_not_silent(tmp_path, capsys):

@@ -977,8 +977,8 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
     """
     if splits is not None:
         bad = sorted(set(splits) - set(SPLITS))
-        if bad:
-            raise ValueError(f"unknown split(s) {', '.join(bad)}; choose from {', '.join(SPLITS)}")
+        if bad or not splits:
+            raise ValueError(f"unknown split(s) {', '.join(bad) or '(none given)'}; choose from {', '.join(SPLITS)}")
     out_dir = Path(out_dir)
     for split in SPLITS:
         (out_dir / split).mkdir(parents=True, exist_ok=True)

@@ -20,8 +20,9 @@ choice over the kinematic tree):
 - limbs are chosen as unlabelled pairs from the pooled peaks of a left heatmap and its
   right mirror, and the two limbs of a pair may not claim the same peaks;
 - only then is one limb of each pair called left: by the heatmaps' own labels plus the
-  facing given by the knees and toes (:func:`_facing_cue`) and, when there is one,
-  FacingNet's facing of the whole shape (:mod:`autorig.models.facingnet`).
+  facing given by the knees and toes (:func:`_facing_cue`), the forearms (``w_elbow``,
+  :func:`_elbow_cue`) and, when there is one, FacingNet's facing of the whole shape
+  (:mod:`autorig.models.facingnet`).
 
 (A term for bones leaving the mesh, from the SDF along each segment, was tried and
 made validation MPJPE worse: 0.065 vs 0.063 with the first release's network.)
@@ -512,7 +513,7 @@ def structured_decode(logp: np.ndarray, mask: np.ndarray | None, origin, voxel_s
 
 
 #: the joints :func:`centre_joints` moves by default (both sides of each limb name): on the real
-#: validation characters the spine, head, hips and toes gained nothing or lost (stage centre)
+#: validation characters the spine, head, hips and toes gained nothing or lost (stage elbow)
 CENTRE_JOINTS = "Arm,ForeArm,Hand,Leg,Foot,Neck"
 
 
@@ -558,7 +559,8 @@ def centre_joints(joints, sdf, origin, voxel_size, which, radius_voxels: float, 
     its cross-section disc (perpendicular to :func:`section_normals`, radius ``radius_voxels``
     input voxels, sampled on ``rings`` x ``spokes`` points and its centre) whose depth inside the
     surface less ``lam`` times the shift is largest. A joint whose disc has no point inside
-    stays. Depth is the trilinear SDF; ``lam`` < 1 makes a move pay for itself in depth.
+    stays. Depth is the trilinear SDF; with ``lam`` > 0 a move must gain ``lam`` times its length in
+    depth, so a joint already mid-limb stays where the heatmaps put it.
 
     Args:
         joints: (B, 22, 3) network frame; sdf: (B, R, R, R) signed distances (negative inside)
