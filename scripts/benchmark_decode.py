@@ -3,6 +3,9 @@
 
     python scripts/benchmark_decode.py [--checkpoint autorig/weights/jointnet.pt] [--data DIR] [--reps 10]
 
+(With a checkpoint that centres its joints, ``decode.centre_voxels``, the skeleton decoder is also
+timed without it.)
+
 Inputs are real SDF grids when --data names a dataset (its validation split), else one
 synthetic blob grid at the checkpoint's resolution. Prints medians per mesh (batch 1, CPU,
 eval mode, 1 torch thread unless --threads) and each figure's ratio to one plain forward pass
@@ -75,6 +78,8 @@ def main(argv=None) -> int:
     dec = lambda cfg: decode_joints(logits, sdf_t, origin[None], np.array([vs]), R, cfg)  # noqa: E731
     rows.append(("decode argmax", median_s(lambda: dec({"method": "argmax"}), args.reps)))
     rows.append(("decode skeleton", median_s(lambda: dec(skel), args.reps)))
+    if float(skel.get("centre_voxels", 0.0)) > 0:   # what centring the limb joints adds
+        rows.append(("  without centring", median_s(lambda: dec({**skel, "centre_voxels": 0.0}), args.reps)))
     print(f"machine: {platform.processor() or platform.machine()}, {torch.get_num_threads()} torch thread(s), "
           f"torch {torch.__version__}; JointNet {sum(p.numel() for p in net.parameters()):,} params at {R}^3")
     base = rows[0][1]
