@@ -570,7 +570,7 @@ def centre_joints(joints, sdf, origin, voxel_size, which, radius_voxels: float, 
         (B, 22, 3) float64: the moved joints (the others unchanged); every shift is
         perpendicular to the joint's section normal and at most the disc's radius.
     """
-    from scipy.ndimage import map_coordinates
+    from autorig.geometry.voxel import GridSpec, SDFGrid
 
     j = np.array(joints, dtype=np.float64)
     which = list(which)
@@ -593,8 +593,7 @@ def centre_joints(joints, sdf, origin, voxel_size, which, radius_voxels: float, 
         rad = float(radius_voxels) * vs[b]
         off = rad * cr[None, :, None] * (ca[None, :, None] * e1[b][:, None] + sa[None, :, None] * e2[b][:, None])
         pts = j[b, which][:, None] + off                                        # (K, P, 3)
-        g = (pts.reshape(-1, 3) - origin[b]) / vs[b] - 0.5
-        depth = -map_coordinates(sdf[b], g.T, order=1, mode="nearest").reshape(pts.shape[:2])
+        depth = -SDFGrid(sdf[b], GridSpec(origin[b], vs[b], sdf.shape[-1])).sample(pts)
         score = depth - lam * rad * cr[None, :]
         best = np.argmax(score, axis=1)
         k = np.arange(len(which))
