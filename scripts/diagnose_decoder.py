@@ -40,18 +40,19 @@ FAR, NEAR = 0.1, 0.05                     # of the height: "off", and "on that j
 LIMB_JOINTS = ("Leg", "Foot", "ForeArm", "Hand")
 
 
-def side_cues(pred: np.ndarray) -> dict[str, np.ndarray]:
-    """(3,) facing cues of decoded joints (22, 3), each perpendicular to the torso axis."""
-    from autorig.models.joint_decode import LIMBS, _elbow_cue, _TORSO
-    from autorig.skeleton import JOINT_INDEX as J
+def side_cues(pred: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The decoder's facing cues read from decoded joints (22, 3), apart: ({knee, toe, elbow}:
+    (3,) each perpendicular to the torso axis, (3,) the unit torso axis)."""
+    from autorig.models.joint_decode import LIMBS, _TORSO, _elbow_cue, _facing_cue
 
     up = pred[_TORSO[1]] - pred[_TORSO[0]]
     up = up / max(np.linalg.norm(up), 1e-9)
-    perp = lambda v: v - np.dot(v, up) * up
-    knee = sum(pred[J[s + "Leg"]] - 0.5 * (pred[J[s + "UpLeg"]] + pred[J[s + "Foot"]]) for s in ("Left", "Right"))
-    toe = sum(pred[J[s + "ToeBase"]] - pred[J[s + "Foot"]] for s in ("Left", "Right"))
+    legs = np.stack([pred[list(LIMBS["LeftLeg"])], pred[list(LIMBS["RightLeg"])]])
+    flat = legs.copy()
+    flat[:, 3] = flat[:, 2]                     # toes on the ankles: the knee/toe cue's knee part alone
+    knee = _facing_cue(flat, up)
     arms = np.stack([pred[list(LIMBS["LeftArm"])], pred[list(LIMBS["RightArm"])]])
-    return {"knee": perp(knee), "toe": perp(toe), "elbow": _elbow_cue(arms, up)}, up
+    return {"knee": knee, "toe": _facing_cue(legs, up) - knee, "elbow": _elbow_cue(arms, up)}, up
 
 
 def limb_outcomes(pred: np.ndarray, gt: np.ndarray, h: float, keep: np.ndarray) -> list[tuple[str, str]]:

@@ -128,7 +128,7 @@ def main(argv=None) -> int:
             # checkpoints from before the skeleton decoder: measure the prior as the trainer would
             base["prior"] = prior_from_shards(list_shards(args.data, "train"))
             print("no bone-length prior in the checkpoint: measured on the training split of --data")
-        elif (args.height or args.cross or args.elbow) and not base["prior"].get("height_cost"):
+        elif flag and not base["prior"].get("height_cost"):
             # the checkpoint's own bone lengths stay; only the joint heights are measured
             base["prior"] = {**base["prior"],
                              "height_cost": prior_from_shards(list_shards(args.data, "train"))["height_cost"]}
