@@ -13,7 +13,6 @@ from hypothesis.extra.numpy import arrays
 from autorig.geometry import rotations as rot
 
 SETTINGS = settings(max_examples=60, deadline=None)
-finite = st.floats(-10, 10, allow_nan=False, allow_infinity=False)
 
 
 def random_rotations(seed: int, n: int = 16) -> np.ndarray:
@@ -31,8 +30,12 @@ def assert_rotation(R, tol=1e-9):
 
 
 @SETTINGS
-@given(arrays(np.float64, (5, 6), elements=finite))
-def test_rot6d_to_matrix_is_rotation_and_consistent(x):
+@given(st.integers(0, 2**31), st.floats(1e-2, 10.0))
+def test_rot6d_to_matrix_is_rotation_and_consistent(seed, scale):
+    # Inputs drawn from a seed, not element by element: Hypothesis's own float arrays are mostly
+    # zeros and repeated values, i.e. degenerate, and filtering them out failed its health check
+    # on some seeds (8 kept of 58).
+    x = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(5, 6)) * scale
     # degenerate 6D inputs (parallel or zero columns) have no defined rotation
     c1, c2 = x[:, :3], x[:, 3:]
     n1 = np.linalg.norm(c1, axis=1)
