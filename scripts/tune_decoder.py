@@ -21,7 +21,12 @@ chains swap sides part-way along, against ``w_facenet`` (``CROSS_GRID``); ``--fa
 tunes ``w_elbow``, the elbow cue of the side vote, and ``centre_voxels`` against ``w_len``
 (``ELBOW_GRID``). With ``--facing --height`` the grid is ``HEIGHT_GRID``: the weight
 of the joint-height prior ``w_height`` (measured on the training split of ``--data`` when the
-checkpoint has none). ``--tta off`` skips the 8-view settings (and their 8 forward passes).
+checkpoint has none). ``--facing --descent`` starts from the checkpoint's own decoder and moves one setting at a
+time through ``DESCENT_GRID`` (coordinate descent, at most ``--rounds`` passes): a move is
+kept only if it lowers the mean of the kinds' means by at least ``--min-gain`` and worsens
+neither half of the characters (each kind's characters, sorted by shard name, dealt
+alternately into two halves), so a setting that helps a few characters and hurts the others
+is not taken. ``--tta off`` skips the 8-view settings (and their 8 forward passes).
 The tuning data's manifest hash is recorded as ``tuned_data_manifest_hash``.
 
 Anny bodies and real characters are scored apart (``--samples`` poses of each kind, spread
@@ -64,6 +69,69 @@ ELBOW_GRID = {"w_len": (0.2, 0.3, 0.5, 1.0, 3.0), "w_face": (10.0,), "w_overlap"
               "w_side": (3.0,), "w_height": (0.5,), "w_cross": (30.0,), "w_facenet": (10.0,),
               "w_elbow": (0.0, 5.0, 10.0, 20.0), "centre_voxels": (0.0, 1.5)}
 
+#: the alternatives --descent tries for each setting, one setting at a time (the current value is
+#: skipped); the terms the stages before tuned with the bone-length prior at 3, now 0.3
+DESCENT_GRID = {"w_len": (0.2, 0.3, 0.5), "w_overlap": (1.0, 2.0, 5.0, 10.0), "w_side": (0.0, 1.5, 3.0, 6.0),
+                "w_height": (0.0, 0.25, 0.5, 1.0), "w_cross": (10.0, 30.0, 60.0), "w_face": (5.0, 10.0, 20.0),
+                "w_facenet": (5.0, 10.0, 20.0), "w_elbow": (5.0, 10.0, 20.0), "k": (3, 4, 6),
+                "centre_voxels": (1.0, 1.5, 2.0), "std_floor": (0.08, 0.12, 0.2)}
+
+
+def halves_of(chars: list[str], kinds: list[str]) -> np.ndarray:
+    """(N,) 0/1: each kind's characters, sorted, dealt alternately into two halves."""
+    half = {}
+    for kind in sorted(set(kinds)):
+        for i, c in enumerate(sorted({c for c, k in zip(chars, kinds) if k == kind})):
+            half[(kind, c)] = i % 2
+    return np.array([half[(k, c)] for c, k in zip(chars, kinds)], dtype=np.int64)
+
+
+def kinds_mean(err: np.ndarray, kinds: np.ndarray, sel: np.ndarray | None = None) -> float:
+    """Mean over source kinds of the kind's mean error (over ``sel`` only, when given)."""
+    sel = np.ones(len(err), dtype=bool) if sel is None else sel
+    if not sel.any():
+        return float("nan")
+    return float(np.mean([err[sel & (kinds == k)].mean() for k in np.unique(kinds[sel])]))
+
+
+def coordinate_descent(score, start: dict, grid: dict, halves: np.ndarray, kinds: np.ndarray,
+                       min_gain: float = 3e-4, rounds: int = 3, log=print) -> tuple[dict, np.ndarray]:
+    """Move one setting at a time while it helps the whole set and neither half.
+
+    Args:
+        score: ``cfg -> (N,) per-pose errors``; start: the decoder config to start from;
+        grid: ``{setting: alternatives}``; halves, kinds: (N,) per pose.
+    Returns:
+        (the chosen config, its (N,) errors).
+    """
+    cur, err = dict(start), score(start)
+    def report(e):
+        return kinds_mean(e, kinds), [kinds_mean(e, kinds, halves == h) for h in (0, 1)]
+    m, hs = report(err)
+    log(f"start: {m:.4f} (halves {hs[0]:.4f} / {hs[1]:.4f})")
+    for r in range(rounds):
+        moved = False
+        for key, values in grid.items():
+            best = None
+            for v in values:
+                if cur.get(key) == v:
+                    continue
+                e = score({**cur, key: v})
+                m2, hs2 = report(e)
+                log(f"round {r + 1}: {key}={v}: {m2:.4f} (halves {hs2[0]:.4f} / {hs2[1]:.4f})")
+                # a half with no poses (a single character of each kind) does not vote
+                if (m2 <= m - min_gain and all(not b > a for a, b in zip(hs, hs2))
+                        and (best is None or m2 < best[0])):
+                    best = (m2, v, e, hs2)
+            if best is not None:
+                m, v, err, hs = best
+                cur[key] = v
+                moved = True
+                log(f"round {r + 1}: keep {key}={v}: {m:.4f}")
+        if not moved:
+            break
+    return cur, err
+
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -85,6 +153,11 @@ def main(argv=None) -> int:
     ap.add_argument("--elbow", action="store_true",
                     help="with --facing: tune the elbow cue's weight and centring the limb joints against "
                          "the bone-length prior's weight (ELBOW_GRID; includes the height prior as --cross)")
+    ap.add_argument("--descent", action="store_true",
+                    help="with --facing: coordinate descent from the checkpoint's own decoder over DESCENT_GRID")
+    ap.add_argument("--rounds", type=int, default=3, help="--descent: passes over the settings at most")
+    ap.add_argument("--min-gain", type=float, default=3e-4,
+                    help="--descent: the least drop of the kinds' mean MPJPE a move must bring")
     ap.add_argument("--tta", choices=("both", "off", "on"), default="both",
                     help="decoder settings with 8-view averaging off, on or both (on costs 8 forward passes)")
     args = ap.parse_args(argv)
@@ -93,7 +166,7 @@ def main(argv=None) -> int:
 
     from autorig.errors import AutorigError
     from autorig.models import load_model
-    from autorig.models.joint_decode import decode_joints, prior_from_shards
+    from autorig.models.joint_decode import DecodeParams, decode_joints, prior_from_shards
     from autorig.models.jointnet import tta_logits
     from autorig.train.checkpoint import load_checkpoint, manifest_hash, save_checkpoint
     from autorig.train.datasets import KIND_NAMES, JointNetDataset, list_shards, spread_per_kind
@@ -105,14 +178,15 @@ def main(argv=None) -> int:
         from autorig.models.facingnet import facing_from_sdf
 
         facing_net = load_facingnet(args.facing)
-    flag = "--elbow" if args.elbow else "--cross" if args.cross else "--height" if args.height else None
+    flag = "--descent" if args.descent else "--elbow" if args.elbow else "--cross" if args.cross else "--height" if args.height else None
     if flag and facing_net is None:
         print(f"tune_decoder: error: {flag} needs --facing", file=sys.stderr)
         return 1
-    if sum((args.elbow, args.cross, args.height)) > 1:
-        print("tune_decoder: error: --elbow, --cross and --height each choose their own grid; give one", file=sys.stderr)
+    if sum((args.descent, args.elbow, args.cross, args.height)) > 1:
+        print("tune_decoder: error: --descent, --elbow, --cross and --height each choose their own grid; give one",
+              file=sys.stderr)
         return 1
-    grid = ((ELBOW_GRID if args.elbow else CROSS_GRID if args.cross else HEIGHT_GRID if args.height else FACING_GRID)
+    grid = ((DESCENT_GRID if args.descent else ELBOW_GRID if args.elbow else CROSS_GRID if args.cross else HEIGHT_GRID if args.height else FACING_GRID)
             if facing_net is not None else GRID)
     ttas = {"both": (False, True), "off": (False,), "on": (True,)}[args.tta]
 
@@ -122,7 +196,8 @@ def main(argv=None) -> int:
         model = load_model(state)
         base = dict(model.decode)
         R = int(model.hparams["resolution"])
-        ds = JointNetDataset(list_shards(args.data, args.split), resolution=R,
+        shards = list_shards(args.data, args.split)
+        ds = JointNetDataset(shards, resolution=R,
                              clip_voxels=float(model.hparams.get("clip_voxels", 8.0)))
         if "prior" not in base:
             # checkpoints from before the skeleton decoder: measure the prior as the trainer would
@@ -147,16 +222,37 @@ def main(argv=None) -> int:
             cache.append((logits, facing, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
                           np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"]),
                           b["joint_mask"].astype(bool), KIND_NAMES[int(b["kind"])]))
+        kinds = np.array([c[-1] for c in cache])
+        chars = [Path(shards[ds.index[int(i)][0]]).stem for i in picks]   # one shard per character
 
-        def mpjpe(cfg: dict) -> tuple[float, dict[str, float]]:
-            """(mean of the kinds' means, {kind: mean MPJPE}) over the cached poses."""
-            by_kind: dict[str, list[float]] = {}
+        def errors(cfg: dict) -> np.ndarray:
+            """(N,) MPJPE / height of every cached pose."""
+            out = []
             for lg, facing, sdf, org, vs, gt, h, keep, kind in cache:
                 e = np.linalg.norm(decode_joints(lg[bool(cfg.get("tta"))], sdf, org, vs, R, cfg, facing=facing)[0] - gt,
                                    axis=-1)
-                by_kind.setdefault(kind, []).append(float(e[keep].mean() / h))
-            means = {k: float(np.mean(v)) for k, v in sorted(by_kind.items())}
+                out.append(float(e[keep].mean() / h))
+            return np.asarray(out)
+
+        def by_kind(err: np.ndarray) -> tuple[float, dict[str, float]]:
+            """(mean of the kinds' means, {kind: mean MPJPE})."""
+            means = {k: float(err[kinds == k].mean()) for k in sorted(set(kinds))}
             return float(np.mean(list(means.values()))), means
+
+        def mpjpe(cfg: dict) -> tuple[float, dict[str, float]]:
+            return by_kind(errors(cfg))
+
+        if args.descent:
+            tta = bool(base.get("tta", False))
+            # settings the checkpoint leaves at the decoder's defaults start there (centring: off)
+            dflt = DecodeParams()
+            start = {**{k: getattr(dflt, k, 0.0) for k in grid}, **base, "method": "skeleton",
+                     "tta": tta if tta in ttas else ttas[0]}
+            cfg, err = coordinate_descent(errors, start, grid, halves_of(chars, list(kinds)), kinds,
+                                          min_gain=args.min_gain, rounds=args.rounds,
+                                          log=lambda line: print(f"{path}: {line}", flush=True))
+            m, means = by_kind(err)
+            return m, cfg, state, len(cache), means
 
         # -------------------------------------------------------------- grid
         sym = bool(state["config"].get("loss", {}).get("symmetric_pairs", False))

@@ -410,11 +410,18 @@ def test_rotnet_validation_reports_kinds_apart(tmp_path):
         assert np.isnan(alone[f"val/{'real' if kind == 'anny' else 'anny'}/angle_deg"])
 
 
+def _tune_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("tune_decoder", REPO / "scripts" / "tune_decoder.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def _tune_decoder_setup(tmp_path, **config):
     """(scripts/tune_decoder.py as a module, the kinds dataset, a tiny JointNet checkpoint whose
     config is ``{"net", "model"}`` plus ``config``)."""
-    import importlib.util
-
     from autorig.models.jointnet import JointNet
     from autorig.train.checkpoint import make_state, save_checkpoint
 
@@ -424,10 +431,7 @@ def _tune_decoder_setup(tmp_path, **config):
     ck = tmp_path / "jn.pt"
     save_checkpoint(ck, make_state(net="jointnet", model=jn, step=1, epoch=0,
                                    config={"net": "jointnet", "model": dict(jn.hparams), **config}))
-    spec = importlib.util.spec_from_file_location("tune_decoder", REPO / "scripts" / "tune_decoder.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod, root, ck
+    return _tune_module(), root, ck
 
 
 def test_tune_decoder_reports_kinds(tmp_path, capsys):
@@ -495,6 +499,21 @@ def test_tune_decoder_height_grid_measures_the_prior(tmp_path, capsys):
     dec = load_checkpoint(out3)["config"]["decode"]
     assert dec["w_elbow"] in mod.ELBOW_GRID["w_elbow"] and dec["centre_voxels"] in mod.ELBOW_GRID["centre_voxels"]
     assert dec["w_cross"] == 30.0
+    # --descent: from the checkpoint's own decoder (the elbow grid's choice), one setting at a time
+    out4 = tmp_path / "d.pt"
+    assert mod.main(["--checkpoint", str(out3), "--data", str(root), "--samples", "2", "--out", str(out4),
+                     "--facing", str(fck), "--descent", "--rounds", "1", "--tta", "off"]) == 0
+    text = capsys.readouterr().out
+    tried = [line for line in text.splitlines() if "round 1:" in line and "keep" not in line]
+    from autorig.models.joint_decode import DecodeParams
+
+    start = {**{k: getattr(DecodeParams(), k, 0.0) for k in mod.DESCENT_GRID}, **dec}
+    assert len(tried) == sum(len(v) for v in mod.DESCENT_GRID.values()) - sum(
+        start[k] in v for k, v in mod.DESCENT_GRID.items())     # every alternative once, the current one skipped
+    assert "start:" in text and "halves" in text
+    dec4 = load_checkpoint(out4)["config"]["decode"]
+    assert all(dec4[k] in v or dec4[k] == start[k] for k, v in mod.DESCENT_GRID.items())
+    np.testing.assert_allclose(dec4["prior"]["height_cost"], cost)
 
 
 def _diagnose_module():
@@ -688,3 +707,51 @@ def test_trainers_log_anny_and_real_rows(net, extra, metric, tmp_path):
     row = list(csv.DictReader(open(out / "metrics.csv", newline="")))[-1]
     for kind in ("anny", "real", "kind_mean"):
         assert np.isfinite(float(row[f"val/{kind}/{metric}"])), (kind, row)
+
+
+def test_descent_keeps_only_moves_that_help_both_halves():
+    mod = _tune_module()
+    kinds = np.array(["anny"] * 4 + ["real"] * 4)
+    chars = ["a0", "a0", "a1", "a1", "r0", "r1", "r2", "r3"]
+    halves = mod.halves_of(chars, list(kinds))
+    # each kind's characters alternate between the halves; poses of a character stay together
+    assert halves.tolist() == [0, 0, 1, 1, 0, 1, 0, 1]
+    base = np.full(8, 0.05)
+
+    def score(cfg):
+        e = base.copy()
+        e -= 0.002 * (cfg["a"] == 1)                      # helps every pose: kept
+        if cfg["b"] == 1:                                 # a big gain on one half, a loss on the other
+            e[halves == 0] -= 0.01
+            e[halves == 1] += 0.001
+        e -= 0.0001 * (cfg["c"] == 1)                     # below min_gain
+        return e
+
+    lines = []
+    cfg, err = mod.coordinate_descent(score, {"a": 0, "b": 0, "c": 0}, {"a": (0, 1), "b": (0, 1), "c": (0, 1)},
+                                      halves, kinds, min_gain=3e-4, rounds=3, log=lines.append)
+    assert cfg == {"a": 1, "b": 0, "c": 0}
+    np.testing.assert_allclose(err, score(cfg))
+    assert mod.kinds_mean(err, kinds) == pytest.approx(0.048)
+    # the current value is never re-scored (a=0 only in the second pass, after a=1 was kept), and
+    # the search stops after a pass with no move
+    assert [line.split(":")[0] for line in lines if "a=0" in line] == ["round 2"]
+    assert not any(line.startswith("round 3") for line in lines)
+
+
+def test_kinds_mean_weighs_kinds_equally():
+    mod = _tune_module()
+    err = np.array([1.0, 1.0, 1.0, 3.0])
+    kinds = np.array(["anny", "anny", "anny", "real"])
+    assert mod.kinds_mean(err, kinds) == pytest.approx(2.0)
+    assert mod.kinds_mean(err, kinds, np.array([True, False, False, False])) == pytest.approx(1.0)
+
+
+def test_descent_with_an_empty_half_votes_on_the_other():
+    mod = _tune_module()
+    kinds = np.array(["anny", "real"])
+    halves = mod.halves_of(["a0", "r0"], list(kinds))
+    assert halves.tolist() == [0, 0] and np.isnan(mod.kinds_mean(np.ones(2), kinds, halves == 1))
+    cfg, _ = mod.coordinate_descent(lambda c: np.full(2, 0.05 - 0.01 * c["a"]), {"a": 0}, {"a": (1,)},
+                                    halves, kinds, log=lambda line: None)
+    assert cfg == {"a": 1}
