@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped weights, in three stages; every step resumes after a kill (re-run the
+# The recipe of the shipped weights, in seven stages; every step resumes after a kill (re-run the
 # script: the builds skip finished shards, the trainers continue from last.pt).
 #
 #   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
@@ -27,14 +27,17 @@
 #   6. elbow: no training; stage 5's networks kept, the decoder tuned again: the elbow cue of
 #      the side vote and centring the limb joints in their cross-sections, against the bone-length
 #      prior's weight (tune_decoder.py --elbow; only the validation split is read), and the export.
+#   7. descent: no training; stage 6's decoder moved one setting at a time while a move helps the
+#      validation split as a whole and both halves of its characters (tune_decoder.py --descent),
+#      and the export.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   STAGES       which stages to run (default "base finetune refine weld cross elbow"); BASE_WEIGHTS=DIR with
+#   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
-#                REFINE_RUNS, WELD_RUNS, CROSS_RUNS those of stages 3-5 for the stages after them
+#                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
 #   LIMIT        characters of each data config to build (default: all)
 #   THREADS      torch threads per trainer
 set -euo pipefail
@@ -42,7 +45,7 @@ cd "$(dirname "$0")/.."
 ROOT=${1:-datasets}
 RUNS=${2:-runs/release}
 THREADS=${THREADS:-1}
-STAGES=${STAGES:-base finetune refine weld cross elbow}
+STAGES=${STAGES:-base finetune refine weld cross elbow descent}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
@@ -206,7 +209,7 @@ fi
 
 if [[ " $STAGES " == *" elbow "* ]]; then
   R5=${CROSS_RUNS:-$RUNS/cross}
-  R6="$RUNS/elbow"
+  R6=${ELBOW_RUNS:-$RUNS/elbow}
   DATA="$ROOT/cpu_real"
   FN5=$(cat "$R5/facing_chosen.txt")            # the FacingNet stage 5 shipped
   mkdir -p "$R6/jointnet"
@@ -215,5 +218,19 @@ if [[ " $STAGES " == *" elbow "* ]]; then
   python scripts/tune_decoder.py --checkpoint "$R5/jointnet/tuned.pt" --facing "$FN5" --elbow --tta off \
     --data "$DATA" --samples 300 --out "$R6/jointnet/tuned.pt" | tee "$R6/tune.log"
   python scripts/export_weights.py --jointnet "$R6/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
+    --skinnet "$R5/skinnet/best.pt" --facingnet "$FN5" --out autorig/weights
+fi
+
+if [[ " $STAGES " == *" descent "* ]]; then
+  R5=${CROSS_RUNS:-$RUNS/cross}
+  R6=${ELBOW_RUNS:-$RUNS/elbow}
+  R7="$RUNS/descent"
+  DATA="$ROOT/cpu_real"
+  FN5=$(cat "$R5/facing_chosen.txt")
+  mkdir -p "$R7/jointnet"
+  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" --splits val "${LIMIT_ARG[@]}"
+  python scripts/tune_decoder.py --checkpoint "$R6/jointnet/tuned.pt" --facing "$FN5" --descent --tta off \
+    --data "$DATA" --samples 300 --out "$R7/jointnet/tuned.pt" | tee "$R7/tune.log"
+  python scripts/export_weights.py --jointnet "$R7/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
     --skinnet "$R5/skinnet/best.pt" --facingnet "$FN5" --out autorig/weights
 fi

@@ -6,8 +6,8 @@ is in the test split of ``configs/data/cpu_real.yaml`` too, the data the weights
 fine-tuned on), posed with 4 poses of the anatomical random sampler at the config's seed,
 from its test-split pose ids. Mocap is switched off (``HERMETIC_POSES``): the poses, and so
 the result, are the same on every machine, with or without ``../shared`` or Debian's BVH
-clips. Measured on exactly these poses with the shipped weights (model card): per pose
-0.029, 0.030, 0.041, 0.032, mean 0.033 (two releases before: 0.035; three before: 0.049).
+clips. Measured on exactly these poses with the shipped weights (stage ``descent``, model card):
+per pose 0.028, 0.029, 0.052, 0.032, mean 0.035 (stage ``refine``: 0.033; stage ``base``: 0.049).
 Broken or untrained
 weights land far above the bound (random initialisation scores about 0.3 heights).
 """
@@ -18,8 +18,8 @@ import pytest
 
 from conftest import HERMETIC_POSES, REPO_ROOT
 
-#: Measured mean MPJPE of the shipped weights on these 4 poses (0.033, model card), with margin;
-#: the release of three stages back (0.049) fails it.
+#: Measured mean MPJPE of the shipped weights on these 4 poses (0.035, model card), with margin;
+#: stage ``base`` (0.049) fails it.
 MPJPE_BOUND = 0.042
 
 
@@ -62,9 +62,10 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
 
 #: Real test-split characters of ``configs/data/cpu_real.yaml`` (``real_characters.yaml``), with
 #: the measured mean MPJPE of the shipped weights on the 4 poses below, and a bound with margin:
-#: - AnimatedHuman (Mixamo rig): per pose 0.020, 0.092, 0.026, 0.032, mean 0.043 (model card);
-#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.047, 0.066,
-#:   0.081, 0.080, mean 0.068 (the release before: 0.083). Built before the builder welded such
+#: - AnimatedHuman (Mixamo rig): per pose 0.020, 0.051, 0.026, 0.030, mean 0.032 (stage ``descent``;
+#:   stage ``cross``: 0.043);
+#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.046, 0.065,
+#:   0.089, 0.075, mean 0.069 (stage ``cross``: 0.068; the release before it: 0.083). Built before the builder welded such
 #:   meshes, its shards kept 10% of the ground-truth joints inside the legless decimated mesh; now 94%.
 REAL_CHARACTERS = {
     "rig_mixamo_named__AnimatedHuman": 0.055,
