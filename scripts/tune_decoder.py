@@ -178,7 +178,7 @@ def main(argv=None) -> int:
         from autorig.models.facingnet import facing_from_sdf
 
         facing_net = load_facingnet(args.facing)
-    flag = "--descent" if args.descent else "--elbow" if args.elbow else "--cross" if args.cross else "--height" if args.height else None
+    flag = next((f"--{name}" for name in ("descent", "elbow", "cross", "height") if getattr(args, name)), None)
     if flag and facing_net is None:
         print(f"tune_decoder: error: {flag} needs --facing", file=sys.stderr)
         return 1
@@ -186,8 +186,8 @@ def main(argv=None) -> int:
         print("tune_decoder: error: --descent, --elbow, --cross and --height each choose their own grid; give one",
               file=sys.stderr)
         return 1
-    grid = ((DESCENT_GRID if args.descent else ELBOW_GRID if args.elbow else CROSS_GRID if args.cross else HEIGHT_GRID if args.height else FACING_GRID)
-            if facing_net is not None else GRID)
+    grids = {"--descent": DESCENT_GRID, "--elbow": ELBOW_GRID, "--cross": CROSS_GRID, "--height": HEIGHT_GRID}
+    grid = grids.get(flag, FACING_GRID) if facing_net is not None else GRID
     ttas = {"both": (False, True), "off": (False,), "on": (True,)}[args.tta]
 
     def tune(path: str):
@@ -223,7 +223,7 @@ def main(argv=None) -> int:
                           np.array([float(b["voxel_size"])]), b["joints"].astype(np.float64), float(b["height"]),
                           b["joint_mask"].astype(bool), KIND_NAMES[int(b["kind"])]))
         kinds = np.array([c[-1] for c in cache])
-        chars = [Path(shards[ds.index[int(i)][0]]).stem for i in picks]   # one shard per character
+        chars = [Path(shards[ds.index[int(i)][0]]).stem for i in picks]   # the builder: a shard per character
 
         def errors(cfg: dict) -> np.ndarray:
             """(N,) MPJPE / height of every cached pose."""
