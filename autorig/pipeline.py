@@ -1076,18 +1076,13 @@ class Models:
             raise InputError(str(e)) from None
 
     def predict_rotations(self, joints: np.ndarray, **_) -> np.ndarray:
-        """Posed joints (22, 3) -> global rotations (22, 3, 3)."""
-        import torch
+        """Posed joints (22, 3) -> global rotations (22, 3, 3), averaged over the symmetry
+        views the checkpoint asks for (``config.predict``; none: one view)."""
+        from autorig.models.rotnet import rotations_over_views
 
-        j = torch.as_tensor(np.asarray(joints, dtype=np.float32), device=self.device)[None]
-        with torch.inference_mode():
-            R = self.rotnet(j)[0]
-        R = R.double().cpu().numpy()
-        # Re-orthonormalise in float64 so the LBS and exported quaternions are exact rotations.
-        u, _, vt = np.linalg.svd(R)
-        d = np.sign(np.linalg.det(u @ vt))
-        u[:, :, 2] *= d[:, None]
-        return u @ vt
+        views = getattr(self.rotnet, "predict", None) or {}
+        # float64 and projected onto SO(3), so the LBS and exported quaternions are exact rotations
+        return rotations_over_views(self.rotnet, joints, int(views.get("yaw_views", 1)), bool(views.get("mirror", False)))
 
     def predict_weights(self, verts: np.ndarray, faces: np.ndarray, bone_dist: np.ndarray,
                         joints: np.ndarray, tables=None) -> np.ndarray:

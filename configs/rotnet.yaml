@@ -20,6 +20,9 @@ augment:
   val_noise_std: 0.01   # fixed noise level for validation (0: clean GT joints)
   predictions: null     # optional npz {character_id: (P,22,3)} of JointNet predictions on the train set
   prediction_prob: 0.5
+predict:                # test-time views, averaged (autorig.models.rotnet.rotations_over_views): the
+  yaw_views: 4          # symmetries of the augmentation above; on validation 4 turns x mirror took the
+  mirror: true          # unposed error 0.0590 -> 0.0569 (anny), 0.1304 -> 0.1294 (real); 1 / false: one view
 model:
   hidden: 512
   layers: 3

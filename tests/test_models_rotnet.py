@@ -5,6 +5,8 @@ import time
 
 import numpy as np
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from autorig.geometry.kinematics import bind_joints_from_pose, posed_joints_from_rotations
 from autorig.geometry.rotations import geodesic_angle
@@ -108,3 +110,56 @@ def test_overfits_a_few_tiny_samples(tiny_dataset):
           f"bind MPJPE {float(bind):.4f} h, {time.time() - t0:.1f} s")
     assert losses[-1] <= 0.1 * losses[0]
     assert a1 < 5.0 < a0
+
+
+def _random_rotnet(seed: int) -> RotNet:
+    torch.manual_seed(seed)
+    net = RotNet(hidden=32, layers=2, dropout=0.1)
+    with torch.no_grad():   # a network far from the identity bias, so its views disagree
+        net.out.weight.normal_(0.0, 0.5)
+    return net.eval()
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 10_000))
+def test_view_averaged_rotations_are_exactly_equivariant(seed):
+    """Averaged over 4 yaw quarter turns x mirror, the prediction turns with the input and
+    mirrors with it, for any network; a single view (the plain forward) does not."""
+    from autorig.models.rotnet import rotations_over_views, symmetry_views
+    from autorig.skeleton import FLIP_PERMUTATION
+
+    net = _random_rotnet(seed % 7)
+    j = np.random.default_rng(seed).normal(0.0, 0.3, size=(22, 3))
+    Y, _ = symmetry_views(4)[1]                                  # a quarter turn
+    M = np.diag([-1.0, 1.0, 1.0])
+    flip = np.asarray(FLIP_PERMUTATION)
+    R = rotations_over_views(net, j, 4, True)
+    np.testing.assert_allclose(R @ np.swapaxes(R, -1, -2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-9)
+    np.testing.assert_allclose(rotations_over_views(net, j @ Y.T, 4, True), Y @ R, atol=1e-5)
+    np.testing.assert_allclose(rotations_over_views(net, (j @ M)[flip], 4, True), (M @ R @ M)[flip], atol=1e-5)
+    # the contrast: one view is the plain forward pass, which a random network does not make equivariant
+    one = rotations_over_views(net, j, 1, False)
+    with torch.inference_mode():
+        plain = net(torch.as_tensor(j, dtype=torch.float32)[None])[0].double().numpy()
+    np.testing.assert_allclose(one, plain, atol=1e-5)
+    assert np.abs(rotations_over_views(net, j @ Y.T, 1, False) - Y @ one).max() > 1e-3
+
+
+def test_symmetry_views_and_the_checkpoint_setting(tmp_path):
+    from autorig.models import load_model
+    from autorig.models.rotnet import symmetry_views
+    from autorig.train.checkpoint import make_state, save_checkpoint
+
+    views = symmetry_views(4, True)
+    assert len(views) == 8 and [m for _, m in views] == [False] * 4 + [True] * 4
+    np.testing.assert_allclose(views[0][0], np.eye(3))
+    np.testing.assert_allclose(np.linalg.matrix_power(views[1][0], 4), np.eye(3), atol=1e-12)
+    assert len(symmetry_views()) == 1
+    net = _random_rotnet(0)
+    for predict, want in (({"yaw_views": 4, "mirror": True}, {"yaw_views": 4, "mirror": True}), (None, {})):
+        cfg = {"net": "rotnet", "model": dict(hidden=32, layers=2, dropout=0.1)}
+        if predict:
+            cfg["predict"] = predict
+        save_checkpoint(tmp_path / "r.pt", make_state(net="rotnet", model=net, step=1, epoch=0, config=cfg))
+        assert load_model(tmp_path / "r.pt").predict == want

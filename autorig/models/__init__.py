@@ -63,6 +63,9 @@ def load_model(path_or_state: Any, net: str | None = None, map_location: str | t
     if saved == "jointnet":
         # older checkpoints have no method: they were all decoded by argmax
         model.decode = {"method": "argmax", **dict(state["config"].get("decode") or {})}
+    if saved == "rotnet":
+        # the test-time symmetry views (autorig.models.rotnet.rotations_over_views); older: one view
+        model.predict = dict(state["config"].get("predict") or {})
     model.to(map_location)
     model.eval()
     return model

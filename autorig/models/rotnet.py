@@ -76,6 +76,60 @@ class RotNet(nn.Module):
         return rot6d_to_matrix(self.forward_6d(joints))
 
 
+_MIRROR = np.diag([-1.0, 1.0, 1.0])
+
+
+def symmetry_views(yaw_views: int = 1, mirror: bool = False) -> list[tuple[np.ndarray, bool]]:
+    """The test-time views of a RotNet trained under yaw and mirror augmentation.
+
+    Returns:
+        ``[(Y (3, 3), mirrored), ...]``: ``yaw_views`` equal turns about +Y (the identity
+        first), each also mirrored left/right when ``mirror``.
+    """
+    out = []
+    for m in ((False, True) if mirror else (False,)):
+        for k in range(max(int(yaw_views), 1)):
+            t = 2.0 * np.pi * k / max(int(yaw_views), 1)
+            c, s = np.cos(t), np.sin(t)
+            out.append((np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]), m))
+    return out
+
+
+def rotations_over_views(rotnet: nn.Module, joints: np.ndarray, yaw_views: int = 1,
+                         mirror: bool = False) -> np.ndarray:
+    """Global rotations averaged over the symmetry views (:func:`symmetry_views`).
+
+    Each view turns (and mirrors, relabelling left and right) the joints, the network
+    predicts, the prediction is mapped back by the inverse view, and the views' rotations
+    are averaged (the chordal mean: their sum projected onto SO(3)). The symmetries are
+    those the network was trained under, so every view asks the same question; averaging
+    makes the answer exactly equivariant to the views (a quarter turn of the input turns
+    the output by the same quarter turn) and cancels part of each view's error.
+
+    Args:
+        rotnet: a :class:`RotNet` in eval mode; joints: (22, 3) posed joints.
+    Returns:
+        (22, 3, 3) float64 proper rotations.
+    """
+    from autorig.skeleton import FLIP_PERMUTATION
+
+    flip = np.asarray(FLIP_PERMUTATION)
+    j = np.asarray(joints, dtype=np.float64)
+    views = symmetry_views(yaw_views, mirror)
+    batch = np.stack([((j @ _MIRROR)[flip] if m else j) @ Y.T for Y, m in views])
+    p = next(rotnet.parameters())
+    with torch.inference_mode():
+        R = rotnet(torch.as_tensor(batch, dtype=torch.float32, device=p.device)).double().cpu().numpy()
+    acc = np.zeros((len(j), 3, 3))
+    for (Y, m), Rv in zip(views, R):
+        back = Y.T @ Rv
+        acc += (_MIRROR @ back @ _MIRROR)[flip] if m else back
+    u, _, vt = np.linalg.svd(acc)
+    d = np.sign(np.linalg.det(u @ vt))
+    u[:, :, 2] *= d[:, None]
+    return u @ vt
+
+
 @dataclass
 class RotLoss:
     total: torch.Tensor
