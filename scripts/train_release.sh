@@ -29,7 +29,7 @@
 #      prior's weight (tune_decoder.py --elbow; only the validation split is read), and the export.
 #   7. descent: no training; stage 6's decoder moved one setting at a time while a move helps the
 #      validation split as a whole and both halves of its characters (tune_decoder.py --descent),
-#      and the export.
+#      and the export, with RotNet's test-time views (4 turns x mirror) written into rotnet.pt.
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
@@ -231,6 +231,7 @@ if [[ " $STAGES " == *" descent "* ]]; then
   python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" --splits val "${LIMIT_ARG[@]}"
   python scripts/tune_decoder.py --checkpoint "$R6/jointnet/tuned.pt" --facing "$FN5" --descent --tta off \
     --data "$DATA" --samples 300 --out "$R7/jointnet/tuned.pt" | tee "$R7/tune.log"
+  # stage 5's RotNet was trained before configs/rotnet.yaml had its test-time views
   python scripts/export_weights.py --jointnet "$R7/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
-    --skinnet "$R5/skinnet/best.pt" --facingnet "$FN5" --out autorig/weights
+    --skinnet "$R5/skinnet/best.pt" --facingnet "$FN5" --rotnet-views 4 --out autorig/weights
 fi

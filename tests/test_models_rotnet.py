@@ -163,3 +163,39 @@ def test_symmetry_views_and_the_checkpoint_setting(tmp_path):
             cfg["predict"] = predict
         save_checkpoint(tmp_path / "r.pt", make_state(net="rotnet", model=net, step=1, epoch=0, config=cfg))
         assert load_model(tmp_path / "r.pt").predict == want
+
+
+def test_export_writes_the_rotnet_views_and_keeps_the_weights(tmp_path):
+    """scripts/export_weights.py --rotnet-views: the pipeline then reads that many views
+    (mirrored unless --no-rotnet-mirror); the weights are copied unchanged."""
+    import importlib.util
+    from pathlib import Path
+
+    from autorig.models import load_model
+    from autorig.models.jointnet import JointNet
+    from autorig.models.skinnet import build_skinnet
+    from autorig.train.checkpoint import make_state, save_checkpoint
+
+    spec = importlib.util.spec_from_file_location(
+        "export_weights", Path(__file__).resolve().parents[1] / "scripts" / "export_weights.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    net = _random_rotnet(1)
+    jn = JointNet(resolution=16, channels=4, stacks=1, depth=1, blocks=1, norm="group", sigma=2.0)
+    sn = build_skinnet({})
+    paths = {}
+    for name, m in (("rotnet", net), ("jointnet", jn), ("skinnet", sn)):
+        paths[name] = tmp_path / f"{name}_in.pt"
+        save_checkpoint(paths[name], make_state(net=name, model=m, step=1, epoch=0,
+                                                config={"net": name, "model": dict(m.hparams)}))
+    args = ["--jointnet", str(paths["jointnet"]), "--rotnet", str(paths["rotnet"]), "--skinnet", str(paths["skinnet"])]
+    assert mod.main(args + ["--rotnet-views", "4", "--out", str(tmp_path / "a")]) == 0
+    got = load_model(tmp_path / "a" / "rotnet.pt")
+    assert got.predict == {"yaw_views": 4, "mirror": True}
+    assert all(torch.equal(got.state_dict()[k], net.state_dict()[k]) for k in net.state_dict())
+    assert mod.main(args + ["--rotnet-views", "1", "--no-rotnet-mirror", "--out", str(tmp_path / "b")]) == 0
+    assert load_model(tmp_path / "b" / "rotnet.pt").predict == {"yaw_views": 1, "mirror": False}
+    assert mod.main(args + ["--out", str(tmp_path / "c")]) == 0
+    assert load_model(tmp_path / "c" / "rotnet.pt").predict == {}                 # as trained: one view
+    assert mod.main(args + ["--rotnet-views", "0", "--out", str(tmp_path / "d")]) == 1
+    assert not (tmp_path / "d").exists()
