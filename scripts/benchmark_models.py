@@ -6,7 +6,8 @@
 
 For each network and profile: parameter count; training forward and backward time per sample
 (at the profile's batch size, capped by --max-batch); inference time per sample (eval(), no_grad,
-batch 1: the pipeline's setting) on CPU; peak memory.
+batch 1: the pipeline's setting) on CPU; peak memory. For RotNet also a rig's read as the pipeline
+does it: one view, and the 8 symmetry views of the shipped weights, against it in the same run.
 
 Memory method: every (net, profile) runs in a fresh subprocess; peak resident set size
 (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) is read after the model and inputs are built
@@ -148,11 +149,21 @@ def run_one(net: str, profile: str, reps: int, max_batch: int, device: str) -> d
     model.eval()
     with torch.no_grad():
         t_inf = _median_time(infer, reps, sync)
+    views = {}
+    if net == "rotnet":
+        # the pipeline's read (autorig.models.rotnet.rotations_over_views): one view against the
+        # 8 symmetry views the shipped rotnet.pt asks for, both including the SO(3) projection
+        from autorig.models.rotnet import rotations_over_views
+
+        j0 = j[0].double().cpu().numpy()
+        for n, m in ((1, False), (4, True)):
+            views[f"views_{n * (2 if m else 1)}_ms"] = 1e3 * _median_time(
+                lambda: rotations_over_views(model, j0, n, m), reps, sync)
     peak = _rss_mb()
     out = {"net": net, "profile": profile, "params": n_params, "shape": shape, "batch": bs,
            "fwd_ms_per_sample": 1e3 * t_fwd / bs, "bwd_ms_per_sample": 1e3 * max(t_train - t_fwd, 0) / bs,
            "infer_ms_per_sample": 1e3 * t_inf, "rss_base_mb": base, "rss_peak_mb": peak,
-           "peak_delta_mb": peak - base}
+           "peak_delta_mb": peak - base, **views}
     if dev.type == "cuda":
         out["cuda_peak_mb"] = torch.cuda.max_memory_allocated() / 2**20
     return out
@@ -211,6 +222,10 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"{r['net']:9s} {r['profile']:7s} {r['params']:>10,d} {r['shape']:28s} {r['fwd_ms_per_sample']:9.1f} "
               f"{r['bwd_ms_per_sample']:9.1f} {r['infer_ms_per_sample']:9.1f} {r['peak_delta_mb']:9.1f}")
+    for r in rows:
+        if "views_8_ms" in r:
+            print(f"rotnet {r['profile']}: a rig's rotations, one view {r['views_1_ms']:.2f} ms, 8 views (4 turns x mirror) "
+                  f"{r['views_8_ms']:.2f} ms (x{r['views_8_ms'] / r['views_1_ms']:.1f})")
     by = {(r["net"], r["profile"]): r for r in rows}
     for net in args.nets:
         a, b = by.get((net, "cpu")), by.get((net, "paper"))
