@@ -1082,7 +1082,8 @@ class Models:
 
         views = getattr(self.rotnet, "predict", None) or {}
         # float64 and projected onto SO(3), so the LBS and exported quaternions are exact rotations
-        return rotations_over_views(self.rotnet, joints, int(views.get("yaw_views", 1)), bool(views.get("mirror", False)))
+        return rotations_over_views(self.rotnet, joints, int(views.get("yaw_views", 1)),
+                                    bool(views.get("mirror", False)))
 
     def predict_weights(self, verts: np.ndarray, faces: np.ndarray, bone_dist: np.ndarray,
                         joints: np.ndarray, tables=None) -> np.ndarray:
