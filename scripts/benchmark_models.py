@@ -224,8 +224,8 @@ def main(argv=None) -> int:
               f"{r['bwd_ms_per_sample']:9.1f} {r['infer_ms_per_sample']:9.1f} {r['peak_delta_mb']:9.1f}")
     for r in rows:
         if "views_8_ms" in r:
-            print(f"rotnet {r['profile']}: a rig's rotations, one view {r['views_1_ms']:.2f} ms, 8 views (4 turns x mirror) "
-                  f"{r['views_8_ms']:.2f} ms (x{r['views_8_ms'] / r['views_1_ms']:.1f})")
+            print(f"rotnet {r['profile']}: a rig's rotations, one view {r['views_1_ms']:.2f} ms, "
+                  f"8 views (4 turns x mirror) {r['views_8_ms']:.2f} ms (x{r['views_8_ms'] / r['views_1_ms']:.1f})")
     by = {(r["net"], r["profile"]): r for r in rows}
     for net in args.nets:
         a, b = by.get((net, "cpu")), by.get((net, "paper"))
