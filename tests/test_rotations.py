@@ -206,3 +206,21 @@ def test_numpy_and_torch_agree_and_types_preserved():
     np.testing.assert_allclose(R_t.numpy(), R_np, atol=1e-6)
     for f in (rot.matrix_to_rot6d, rot.matrix_to_quaternion, rot.matrix_to_axis_angle):
         np.testing.assert_allclose(f(R_t).numpy(), f(R_np), atol=1e-5)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 10_000), st.floats(0.01, 0.3))
+def test_nearest_rotation_keeps_a_rotation_and_undoes_a_small_perturbation(seed, eps):
+    """A rotation is its own nearest rotation; a slightly perturbed one comes back closer
+    than the perturbation, with det +1 (also for a reflection-like input)."""
+    from autorig.geometry.rotations import axis_angle_to_matrix, nearest_rotation
+
+    rng = np.random.default_rng(seed)
+    R = axis_angle_to_matrix(rng.normal(size=(8, 3)))
+    np.testing.assert_allclose(nearest_rotation(R), R, atol=1e-12)
+    A = R + eps * rng.normal(size=R.shape)
+    N = nearest_rotation(A)
+    np.testing.assert_allclose(N @ np.swapaxes(N, -1, -2), np.broadcast_to(np.eye(3), N.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(N), 1.0, atol=1e-12)
+    assert (np.linalg.norm(N - A, axis=(-1, -2)) <= np.linalg.norm(R - A, axis=(-1, -2)) + 1e-12).all()
+    assert np.linalg.det(nearest_rotation(-R)).min() > 0.999

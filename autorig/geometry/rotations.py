@@ -29,6 +29,7 @@ __all__ = [
     "quaternion_to_matrix",
     "matrix_to_quaternion",
     "axis_rotation",
+    "nearest_rotation",
 ]
 
 EULER_ORDERS = ("XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX")
@@ -98,6 +99,21 @@ def geodesic_angle(R1, R2):
     )
     # 2 sin(theta) = |skew|, 2 cos(theta) = tr - 1
     return torch.atan2(_safe_norm(skew), tr - 1.0)
+
+
+@dual
+def nearest_rotation(A):
+    """The proper rotation nearest each matrix (Frobenius norm; the polar factor by SVD).
+
+    Args:
+        A: (..., 3, 3).
+    Returns:
+        (..., 3, 3) with det +1: ``U diag(1, 1, d) V^T`` for ``A = U S V^T``, ``d = sign det(U V^T)``.
+    """
+    U, _, Vh = torch.linalg.svd(A)
+    d = torch.sign(torch.linalg.det(U @ Vh))
+    U = torch.cat([U[..., :, :2], U[..., :, 2:] * d[..., None, None]], dim=-1)
+    return U @ Vh
 
 
 # ---------------------------------------------------------------------------- axis rotations / Euler

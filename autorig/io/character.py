@@ -407,11 +407,9 @@ def body_joints(names: list[str], parents, weight_sums: np.ndarray) -> np.ndarra
 
 def _polar_rotation(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Nearest rotation to each (..., 3, 3) and the residual ``|A - R|`` (max abs)."""
-    U, _, Vt = np.linalg.svd(A)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U = U.copy()
-    U[..., :, 2] *= d[..., None]
-    R = U @ Vt
+    from autorig.geometry.rotations import nearest_rotation
+
+    R = nearest_rotation(np.asarray(A, dtype=np.float64))
     return R, np.abs(A - R).max(axis=(-1, -2)) if A.size else np.zeros(A.shape[:-2])
 
 

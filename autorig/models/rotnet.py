@@ -20,7 +20,7 @@ import torch
 import torch.nn as nn
 
 from autorig.geometry.kinematics import bind_joints_from_pose
-from autorig.geometry.rotations import geodesic_angle, rot6d_to_matrix
+from autorig.geometry.rotations import geodesic_angle, nearest_rotation, rot6d_to_matrix
 from autorig.skeleton import NUM_JOINTS, PARENTS
 
 PROFILES: dict[str, dict] = {
@@ -124,10 +124,7 @@ def rotations_over_views(rotnet: nn.Module, joints: np.ndarray, yaw_views: int =
     for (Y, m), Rv in zip(views, R):
         back = Y.T @ Rv
         acc += (_MIRROR @ back @ _MIRROR)[flip] if m else back
-    u, _, vt = np.linalg.svd(acc)
-    d = np.sign(np.linalg.det(u @ vt))
-    u[:, :, 2] *= d[:, None]
-    return u @ vt
+    return nearest_rotation(acc)
 
 
 @dataclass
