@@ -236,8 +236,7 @@ def main(argv=None) -> int:
 
         def by_kind(err: np.ndarray) -> tuple[float, dict[str, float]]:
             """(mean of the kinds' means, {kind: mean MPJPE})."""
-            means = {k: float(err[kinds == k].mean()) for k in sorted(set(kinds))}
-            return float(np.mean(list(means.values()))), means
+            return kinds_mean(err, kinds), {k: float(err[kinds == k].mean()) for k in sorted(set(kinds))}
 
         def mpjpe(cfg: dict) -> tuple[float, dict[str, float]]:
             return by_kind(errors(cfg))
