@@ -60,6 +60,24 @@ rotnet_on_predictions() {
     train.init_from="$3" augment.noise_std=0.04 augment.predictions="$1/pred_train.npz"
 }
 
+# decoder_stage CHECKPOINT RUN FLAG [EXPORT_ARGS...]: a stage without training (6 and 7). The
+# validation split of $DATA (all it reads; a no-op where the earlier stages built the folder),
+# the decoder of CHECKPOINT tuned again with tune_decoder.py FLAG into RUN/jointnet/tuned.pt, and
+# the export beside stage 5's RotNet, SkinNet and the FacingNet it shipped
+decoder_stage() {
+  local ck="$1" run="$2" flag="$3"
+  shift 3
+  local r5=${CROSS_RUNS:-$RUNS/cross}
+  local fn5
+  fn5=$(cat "$r5/facing_chosen.txt")
+  mkdir -p "$run/jointnet"
+  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" --splits val "${LIMIT_ARG[@]}"
+  python scripts/tune_decoder.py --checkpoint "$ck" --facing "$fn5" "$flag" --tta off \
+    --data "$DATA" --samples 300 --out "$run/jointnet/tuned.pt" | tee "$run/tune.log"
+  python scripts/export_weights.py --jointnet "$run/jointnet/tuned.pt" --rotnet "$r5/rotnet/best.pt" \
+    --skinnet "$r5/skinnet/best.pt" --facingnet "$fn5" "$@" --out autorig/weights
+}
+
 # choose_tuned RUN A FACINGNET_A B FACINGNET_B: of the two decoder tunings RUN/tune_{A,B}.log (one
 # per FacingNet), the lower validation MPJPE (A on a tie) becomes RUN/jointnet/tuned.pt, and its
 # FacingNet is $FN and RUN/facing_chosen.txt
@@ -208,30 +226,12 @@ if [[ " $STAGES " == *" cross "* ]]; then
 fi
 
 if [[ " $STAGES " == *" elbow "* ]]; then
-  R5=${CROSS_RUNS:-$RUNS/cross}
-  R6=${ELBOW_RUNS:-$RUNS/elbow}
   DATA="$ROOT/cpu_real"
-  FN5=$(cat "$R5/facing_chosen.txt")            # the FacingNet stage 5 shipped
-  mkdir -p "$R6/jointnet"
-  # the validation split is all this stage reads (a no-op where the earlier stages built the folder)
-  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" --splits val "${LIMIT_ARG[@]}"
-  python scripts/tune_decoder.py --checkpoint "$R5/jointnet/tuned.pt" --facing "$FN5" --elbow --tta off \
-    --data "$DATA" --samples 300 --out "$R6/jointnet/tuned.pt" | tee "$R6/tune.log"
-  python scripts/export_weights.py --jointnet "$R6/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
-    --skinnet "$R5/skinnet/best.pt" --facingnet "$FN5" --out autorig/weights
+  decoder_stage "${CROSS_RUNS:-$RUNS/cross}/jointnet/tuned.pt" "${ELBOW_RUNS:-$RUNS/elbow}" --elbow
 fi
 
 if [[ " $STAGES " == *" descent "* ]]; then
-  R5=${CROSS_RUNS:-$RUNS/cross}
-  R6=${ELBOW_RUNS:-$RUNS/elbow}
-  R7="$RUNS/descent"
   DATA="$ROOT/cpu_real"
-  FN5=$(cat "$R5/facing_chosen.txt")
-  mkdir -p "$R7/jointnet"
-  python scripts/build_dataset.py --config configs/data/cpu_real.yaml --out "$DATA" --splits val "${LIMIT_ARG[@]}"
-  python scripts/tune_decoder.py --checkpoint "$R6/jointnet/tuned.pt" --facing "$FN5" --descent --tta off \
-    --data "$DATA" --samples 300 --out "$R7/jointnet/tuned.pt" | tee "$R7/tune.log"
   # stage 5's RotNet was trained before configs/rotnet.yaml had its test-time views
-  python scripts/export_weights.py --jointnet "$R7/jointnet/tuned.pt" --rotnet "$R5/rotnet/best.pt" \
-    --skinnet "$R5/skinnet/best.pt" --facingnet "$FN5" --rotnet-views 4 --out autorig/weights
+  decoder_stage "${ELBOW_RUNS:-$RUNS/elbow}/jointnet/tuned.pt" "$RUNS/descent" --descent --rotnet-views 4
 fi
