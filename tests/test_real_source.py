@@ -176,16 +176,19 @@ def test_shipped_split_list_spreads_packs_and_keeps_designs_together():
 
 
 def test_shipped_config_plan_on_shared_data(shared_data):
+    """cpu_all.yaml plans every file of the folder, each listed, at 60% of the samples, in budget."""
     from autorig.data.build import load_config, plan_sources
 
-    cfg = load_config(REPO / "configs" / "data" / "cpu_real.yaml")
+    cfg = load_config(REPO / "configs" / "data" / "cpu_all.yaml")
     tasks, info = plan_sources(cfg)
     rig = info[1]
-    assert rig["missing_roots"] == [] and rig["unlisted"] == [] and rig["files"] == 56
+    assert rig["missing_roots"] == [] and rig["unlisted"] == [] and rig["files"] == 186
     samples = {k: sum((t.poses or cfg["poses"]["per_character"]) for t in tasks if t.source_kind == k)
                for k in ("anny", "real")}
-    assert abs(samples["real"] / sum(samples.values()) - 0.4) < 0.01
-    assert sum(samples.values()) <= 5500  # the config's 2 CPU-hour budget
+    assert abs(samples["real"] / sum(samples.values()) - 0.6) < 0.01
+    assert sum(samples.values()) <= 5000  # the config's 1.8 CPU-hour budget
+    splits = Counter(t.split for t in tasks if t.source_kind == "real")
+    assert splits == {"train": 131, "val": 27, "test": 28}
 
 
 def test_shipped_config_without_shared_data(tmp_path):

@@ -1,6 +1,8 @@
 # The release recipe's data (scripts/train_release.sh): anny bodies plus the real rigged characters of
 # ../shared/data/characters at 40 % of the samples, split by character from real_characters.yaml.
-# cpu.yaml stays as it was, to reproduce the weights shipped before this config.
+# cpu.yaml stays as it was, to reproduce the weights shipped before this config. The shipped weights were built
+# when the folder held its first 56 files; planned over today's folder this config takes all 186 (cpu_all.yaml
+# is the data sized for them).
 #
 # Budget: <= 2 CPU-hours on the 2-core development machine. cpu.yaml's 6,000 samples took ~2.2 CPU-hours
 # (1.29 CPU-s per sample under contention), so about 5,000-5,500 samples at most:
