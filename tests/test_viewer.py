@@ -139,21 +139,25 @@ def test_server_serves_page_modules_and_folder(server, rig_folder):
     st, ctype, body = _get(server.url)
     assert st == 200 and "text/html" in ctype and b"importmap" in body
     assert b"https://" not in body and b"http://" not in body  # nothing from the network at run time
-    st, ctype, body = _get(server.url + "static/three/three.module.js")
+    st, ctype, body = _get(server.url + "vendor/three/three.module.js")
     assert st == 200 and ctype.startswith("text/javascript") and b"three.core.js" in body
+    assert _get(server.url + "static/three/three.module.js")[0] == 404  # third-party files live in vendor/ only
     man = json.loads(_get(server.url + "manifest.json")[2])
     assert man["main"] == "rigged.glb" and man["clip_files"] == ["wave.glb"]
     st, ctype, body = _get(server.url + "files/rigged.glb")
     assert st == 200 and body == (rig_folder / "rigged.glb").read_bytes()
-    for bad in ("files/../../etc/passwd", "files/%2e%2e/%2e%2e/etc/passwd", "static/../server.py", "nothing"):
+    for bad in ("files/../../etc/passwd", "files/%2e%2e/%2e%2e/etc/passwd", "static/../server.py",
+                "vendor/../server.py", "vendor/%2e%2e/static/index.html", "nothing"):
         assert _get(server.url + bad)[0] == 404, bad
 
 
 def test_every_module_the_page_imports_is_vendored():
-    """Walk the import graph from viewer.js through the import map: every file exists."""
+    """Walk the import graph from viewer.js through the import map: every file exists, and every
+    third-party one lies under vendor/ with its licence and version."""
     import re
 
-    static = REPO / "autorig" / "viewer" / "static"
+    viewer = REPO / "autorig" / "viewer"
+    static, vendor = viewer / "static", viewer / "vendor"
     imap = json.loads(re.search(r'<script type="importmap">(.*?)</script>', (static / "index.html").read_text(),
                                 re.S).group(1))["imports"]
     todo, seen = [static / "viewer.js"], set()
@@ -168,14 +172,37 @@ def test_every_module_the_page_imports_is_vendored():
                 todo.append((f.parent / spec).resolve())
             else:
                 key = spec if spec in imap else next(k for k in imap if k.endswith("/") and spec.startswith(k))
-                url = imap[key] + spec[len(key):]  # relative to the page, served at /; static/ is this folder
-                assert url.startswith("./static/"), url
-                todo.append((static / url[len("./static/"):]).resolve())
+                url = imap[key] + spec[len(key):]  # relative to the page, served at /: vendor/ is that folder
+                assert url.startswith("./vendor/"), url  # a bare specifier is a third-party module
+                todo.append((vendor / url[len("./vendor/"):]).resolve())
     names = {p.name for p in seen}
     assert {"viewer.js", "three.module.js", "three.core.js", "GLTFLoader.js", "OrbitControls.js"} <= names
-    assert (static / "three" / "LICENSE").read_text().startswith("The MIT License")
-    size = sum(p.stat().st_size for p in (static / "three").rglob("*") if p.is_file())
+    assert {p for p in seen if not p.is_relative_to(static.resolve())} <= set(vendor.resolve().rglob("*.js"))
+    three = vendor / "three"
+    assert (three / "LICENSE").read_text().startswith("The MIT License")
+    version = (three / "VERSION").read_text().strip()
+    revision = re.search(r"const REVISION = '(\d+)'", (three / "three.core.js").read_text()).group(1)
+    assert version.split(".")[1] == revision and version in (three / "README.md").read_text()
+    assert not list(static.rglob("three*.js")), "third-party files belong in vendor/"
+    size = sum(p.stat().st_size for p in three.rglob("*") if p.is_file())
     assert size < 4 << 20, f"vendored three.js is {size / 2**20:.1f} MiB"
+
+
+def test_package_data_ships_every_page_and_vendored_file():
+    """pyproject's package-data globs cover every file the page needs, so an installed autorig serves them."""
+    import fnmatch
+    import tomllib
+
+    globs = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["autorig"]
+    pkg = REPO / "autorig"
+    files = [p.relative_to(pkg).as_posix() for d in ("viewer/static", "viewer/vendor")
+             for p in (pkg / d).rglob("*") if p.is_file()]
+    assert any(f.startswith("viewer/vendor/three/") for f in files)
+    # fnmatch's * also crosses "/", setuptools' does not: compare segment by segment.
+    def covered(f):
+        return any(len(g.split("/")) == len(f.split("/"))
+                   and all(fnmatch.fnmatchcase(a, b) for a, b in zip(f.split("/"), g.split("/"))) for g in globs)
+    assert [f for f in files if not covered(f)] == []
 
 
 def test_view_exits_cleanly_on_ctrl_c(rig_folder):

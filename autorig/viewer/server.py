@@ -4,14 +4,15 @@ URL layout (everything relative, so the page works behind any prefix):
 
 ==================  ========================================================
 ``/``               the page (``static/index.html``)
-``/static/...``     the page's scripts and the vendored three.js modules
+``/static/...``     the page's own scripts (``static/``)
+``/vendor/...``     third-party modules the page imports (``vendor/``: three.js)
 ``/manifest.json``  which model to show and which files hold more clips;
                     read from the folder on every request, so a clip that
                     ``autorig animate`` writes later appears on reload
 ``/files/NAME``     a file of the output folder (a GLB and its sidecars)
 ==================  ========================================================
 
-Only files inside the static folder and the output folder are served; ``..`` and
+Only files inside the static, vendor and output folders are served; ``..`` and
 links that lead outside either are refused.
 """
 from __future__ import annotations
@@ -27,6 +28,8 @@ from urllib.parse import unquote, urlsplit
 from autorig.errors import InputError
 
 STATIC = Path(__file__).resolve().parent / "static"
+#: Third-party files, unmodified, each with its licence and version (``vendor/three/README.md``).
+VENDOR = Path(__file__).resolve().parent / "vendor"
 #: The model ``autorig rig`` writes; shown when the folder has it.
 MAIN_MODEL = "rigged.glb"
 MODEL_SUFFIXES = (".glb", ".gltf")
@@ -112,7 +115,7 @@ class _Handler(BaseHTTPRequestHandler):
             self.send_response(HTTPStatus.NO_CONTENT)
             self.end_headers()
             return None
-        for prefix, root in (("/static/", STATIC), ("/files/", self.folder)):
+        for prefix, root in (("/static/", STATIC), ("/vendor/", VENDOR), ("/files/", self.folder)):
             if path.startswith(prefix):
                 f = _inside(root, path[len(prefix):])
                 if f is not None:
