@@ -7,6 +7,10 @@ Overrides use dotted keys into the YAML, e.g. ``workers=1 poses.per_character=5
 sdf.resolution=48 characters.sources.0.count=10``. Re-running on the same DIR
 resumes: finished shards are skipped. ``--splits val,test`` builds only those splits (the
 same shards a full build writes), enough to evaluate weights. Errors print one line and exit 1.
+
+``--ray [ADDRESS]`` builds the characters on a Ray cluster (the ``ray`` extra; docs/distributed.md):
+the same shards, byte for byte, and the same manifest hash as a local build. DIR and the
+config's character and BVH roots must be on storage every node sees at the same path.
 """
 from __future__ import annotations
 
@@ -27,15 +31,40 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--splits", default=None, metavar="S[,S]",
                     help="build only these splits' characters, e.g. val,test (same shards as a full build)")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
+                    help="build on a Ray cluster: HOST:PORT of its head, ray://HOST:10001, or auto (the default): "
+                         "RAY_ADDRESS, else a running local instance, else a new one; write --ray=ADDRESS before "
+                         "overrides")
+    ap.add_argument("--ray-cpus-per-worker", type=float, default=1.0, metavar="N",
+                    help="CPUs each Ray worker reserves (default: 1)")
+    ap.add_argument("--ray-workers", type=int, default=None, metavar="N",
+                    help="Ray workers (default: as many as the cluster's CPUs hold)")
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args(argv)
+    if args.ray is None and (args.ray_workers is not None or args.ray_cpus_per_worker != 1.0):
+        ap.error("--ray-workers and --ray-cpus-per-worker only go with --ray")
+    if args.ray is not None:
+        if args.workers is not None:
+            ap.error("--workers and --ray do not go together (--ray-workers sets the Ray workers)")
+        if "=" in args.ray:
+            ap.error(f"--ray took the override {args.ray!r} as the cluster's address; write --ray=ADDRESS or put "
+                     "--ray after the overrides")
+        if args.ray_workers is not None and args.ray_workers < 1:
+            ap.error(f"--ray-workers must be at least 1, got {args.ray_workers}")
     try:
         from autorig.data.build import build_dataset, load_config
 
         if not Path(args.config).is_file():
             raise FileNotFoundError(f"config not found: {args.config}")
         cfg = load_config(args.config, args.overrides)
-        manifest = build_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress,
+        executor = None
+        if args.ray is not None:
+            from autorig.data.build_ray import ray_executor
+            from autorig.ray_pool import require_ray
+
+            require_ray()  # before anything is planned or written
+            executor = ray_executor(args.ray, args.ray_cpus_per_worker, args.ray_workers)
+        manifest = build_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress, executor=executor,
                                  limit=args.limit,
                                  splits=None if args.splits is None else [x for x in args.splits.split(",") if x])
     except KeyboardInterrupt:

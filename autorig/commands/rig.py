@@ -87,6 +87,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true",
                    help="batch: rig inputs whose subfolder a previous run finished (default: skip them)")
     add_common_options(p)
+    from autorig.commands.rig_ray import add_ray_options
+
+    add_ray_options(p)
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
     p.add_argument("--title", default=None, help="title of preview.png (default: the input file name)")
     p.add_argument("--format", default=",".join(DEFAULT_FORMATS),
@@ -126,6 +129,13 @@ def run(args) -> int:
             raise UsageError(f"--max-vertices must be at least 100, got {args.max_vertices}")
         if getattr(args, "jobs", 1) < 1:
             raise UsageError(f"--jobs must be at least 1, got {args.jobs}")
+        from autorig.commands.rig_ray import check_ray_options
+
+        check_ray_options(args)
+        if getattr(args, "ray", None) is not None:
+            if not is_batch(inputs):
+                print("autorig: note: one input is rigged in this process; --ray is for batches (several inputs "
+                      "or a folder)", file=sys.stderr)
         if is_batch(inputs):
             return _run_batch(args, inputs, formats)
         result, written, report = rig_to_folder(inputs[0], args.output, formats=formats, up_axis=args.up_axis,
@@ -163,8 +173,17 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
                "overlap": args.jobs < (os.cpu_count() or 1)}
     if args.threads is not None:
         thread_count(args)  # the same check as a single rig
+    runner = None
+    if getattr(args, "ray", None) is not None:
+        from autorig.commands.rig_ray import ray_runner, ray_threads
+
+        cpus = args.ray_cpus_per_worker
+        # A worker on a single reserved CPU shares it with no helper thread (Pipeline.overlap).
+        options.update(threads=ray_threads(cpus, args.threads), overlap=cpus >= 2)
+        runner = ray_runner(args.ray, cpus, args.ray_workers, args.ray_transfer)
     t0 = time.perf_counter()
-    rows, summary_path = run_batch(inputs, args.output, options, jobs=args.jobs, overwrite=args.overwrite)
+    rows, summary_path = run_batch(inputs, args.output, options, jobs=args.jobs, overwrite=args.overwrite,
+                                   runner=runner)
     wall = time.perf_counter() - t0
     count = {s: sum(r.status == s for r in rows) for s in ("ok", "failed", "skipped", "unsupported")}
     print(f"rigged {count['ok']} of {len(rows)} inputs in {wall:.1f}s ({count['failed']} failed, "

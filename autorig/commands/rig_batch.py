@@ -206,8 +206,13 @@ def rig_one(task: Task) -> Row:
 
 
 def run_batch(inputs: list[str], outdir: str | Path, options: dict, jobs: int = 1, overwrite: bool = False,
-              progress: bool = True) -> tuple[list[Row], Path]:
-    """Rig every input into ``outdir/<name>/``; returns the rows (input order) and summary.csv's path."""
+              progress: bool = True, runner=None) -> tuple[list[Row], Path]:
+    """Rig every input into ``outdir/<name>/``; returns the rows (input order) and summary.csv's path.
+
+    ``runner(todo, options, record, note)``, when given, rigs the tasks still to do in place of
+    the local workers (``autorig.commands.rig_ray``): ``record(row)`` for every task, ``note(line)``
+    for a line on stderr that keeps clear of the progress bar.
+    """
     from tqdm import tqdm
 
     from autorig.errors import InputError
@@ -247,7 +252,10 @@ def run_batch(inputs: list[str], outdir: str | Path, options: dict, jobs: int = 
         flush()
 
     try:
-        if jobs <= 1 or len(todo) <= 1:
+        if runner is not None:
+            if todo:
+                runner(todo, options, record, lambda line: bar.write(line, file=sys.stderr))
+        elif jobs <= 1 or len(todo) <= 1:
             init_worker(options)
             for t in todo:
                 record(rig_one(t))

@@ -964,7 +964,8 @@ def _stale(summary: dict) -> bool:
 
 
 def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, progress: bool = True,
-                  limit: int | None = None, splits: list[str] | tuple[str, ...] | None = None) -> dict:
+                  limit: int | None = None, splits: list[str] | tuple[str, ...] | None = None,
+                  executor=None) -> dict:
     """Build (or resume) a dataset folder; returns the manifest.
 
     Finished shards (their ``.npz`` exists) are skipped, except rigged characters that an older
@@ -974,6 +975,10 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
     (e.g. ``("val", "test")`` to re-evaluate shipped weights without the training split's
     hours); the plan, and so every shard, is the full build's, and a later run without
     ``splits`` on the same folder adds the rest.
+
+    ``executor(cfg, args, on_result) -> workers used``, when given, runs the tasks in place of
+    the local processes (:mod:`autorig.data.build_ray`): ``args`` are :func:`_run_task`'s, and
+    ``on_result`` takes each result dict.
     """
     if splits is not None:
         bad = sorted(set(splits) - set(SPLITS))
@@ -1016,12 +1021,19 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
         bar = tqdm(total=len(tasks), initial=skipped, desc=f"build {cfg.get('name', '')}", unit="char",
                    file=sys.stderr)
     args = [(t, str(out_dir)) for t in todo]
-    if workers == 1:
+
+    def on_result(r: dict) -> None:
+        results.append(r)
+        if bar:
+            bar.update(1)
+
+    if executor is not None:
+        if args:
+            workers = executor(cfg, args, on_result)
+    elif workers == 1:
         _init_worker(cfg)
         for a in args:
-            results.append(_run_task(a))
-            if bar:
-                bar.update(1)
+            on_result(_run_task(a))
     elif args:
         import multiprocessing as mp
 
@@ -1031,9 +1043,7 @@ def build_dataset(cfg: dict, out_dir: str | Path, workers: int | None = None, pr
         ctx = mp.get_context("spawn")
         with ctx.Pool(workers, initializer=_init_worker, initargs=(cfg,)) as pool:
             for r in pool.imap_unordered(_run_task, args, chunksize=1):
-                results.append(r)
-                if bar:
-                    bar.update(1)
+                on_result(r)
     if bar:
         bar.close()
     wall = time.perf_counter() - t_start
