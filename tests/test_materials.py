@@ -43,9 +43,7 @@ def _prims(doc) -> list[dict]:
 
 
 def _image_bytes(doc) -> list[bytes]:
-    from autorig.io.scene_mesh import _image_bytes
-
-    return [_image_bytes(doc, im, k) for k, im in enumerate(doc.j.get("images", []))]
+    return [doc.image_bytes(im) for im in doc.j.get("images", [])]
 
 
 def _validator(path: Path) -> dict | None:

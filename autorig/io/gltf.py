@@ -18,6 +18,7 @@ import numpy as np
 
 from autorig.errors import InputError
 from autorig.io.atomic import atomic_write_bytes
+from autorig.io.gltf_doc import GltfDocument
 
 # glTF enums
 _FLOAT, _UBYTE, _USHORT, _UINT, _BYTE, _SHORT = 5126, 5121, 5123, 5125, 5120, 5122
@@ -272,89 +273,8 @@ def write_rigged_glb(
 # --------------------------------------------------------------------------------------
 
 
-class _Doc:
-    """Minimal glTF 2.0 access: JSON + buffers (GLB chunk, data URIs or sidecar files)."""
-
-    def __init__(self, path: Path):
-        self.path = path
-        raw = path.read_bytes()
-        bin_chunk = None
-        if raw[:4] == b"glTF":
-            if len(raw) < 20:
-                raise InputError(f"{path}: truncated GLB")
-            _, version, total = struct.unpack_from("<4sII", raw, 0)
-            if version != 2:
-                raise InputError(f"{path}: GLB version {version} (only glTF 2.0 is supported)")
-            off, js = 12, None
-            while off + 8 <= min(total, len(raw)):
-                ln, kind = struct.unpack_from("<I4s", raw, off)
-                chunk = raw[off + 8: off + 8 + ln]
-                if kind == b"JSON":
-                    js = chunk
-                elif kind == b"BIN\x00" and bin_chunk is None:
-                    bin_chunk = chunk
-                off += 8 + ln
-            if js is None:
-                raise InputError(f"{path}: GLB without a JSON chunk")
-        else:
-            js = raw
-        try:
-            self.j = json.loads(js.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as e:
-            raise InputError(f"{path}: not valid glTF JSON ({e})") from None
-        if str(self.j.get("asset", {}).get("version", "")).split(".")[0] != "2":
-            raise InputError(f"{path}: not a glTF 2.0 file")
-        self.buffers = []
-        for i, bdesc in enumerate(self.j.get("buffers", [])):
-            uri = bdesc.get("uri")
-            if uri is None:
-                if bin_chunk is None:
-                    raise InputError(f"{path}: buffer {i} has no data")
-                self.buffers.append(bin_chunk)
-            elif uri.startswith("data:"):
-                self.buffers.append(base64.b64decode(uri.split(",", 1)[1]))
-            else:
-                from urllib.parse import unquote
-
-                side = path.parent / unquote(uri)
-                if not side.is_file():
-                    raise InputError(f"{path}: missing buffer file {side.name}")
-                self.buffers.append(side.read_bytes())
-
-    def accessor(self, i: int) -> np.ndarray:
-        a = self.j["accessors"][i]
-        ctype, atype, count = a["componentType"], a["type"], a["count"]
-        nc = _NCOMP[atype]
-        dt = np.dtype(_DTYPE[ctype])
-        out = np.zeros((count, nc), dtype=dt)
-        if "bufferView" in a:
-            v = self.j["bufferViews"][a["bufferView"]]
-            buf = self.buffers[v["buffer"]]
-            start = v.get("byteOffset", 0) + a.get("byteOffset", 0)
-            stride = v.get("byteStride", 0) or dt.itemsize * nc
-            elem = dt.itemsize * nc
-            if stride == elem:
-                out = np.frombuffer(buf, dtype=dt, count=count * nc, offset=start).reshape(count, nc).copy()
-            else:
-                raw = np.frombuffer(buf, dtype=np.uint8, count=stride * (count - 1) + elem, offset=start)
-                rows = np.lib.stride_tricks.as_strided(raw, shape=(count, elem), strides=(stride, 1))
-                out = np.ascontiguousarray(rows).view(dt).reshape(count, nc).copy()
-        sp = a.get("sparse")
-        if sp:
-            idx_d = sp["indices"]
-            v = self.j["bufferViews"][idx_d["bufferView"]]
-            idx = np.frombuffer(self.buffers[v["buffer"]], dtype=_DTYPE[idx_d["componentType"]], count=sp["count"],
-                                offset=v.get("byteOffset", 0) + idx_d.get("byteOffset", 0))
-            vd = sp["values"]
-            v = self.j["bufferViews"][vd["bufferView"]]
-            vals = np.frombuffer(self.buffers[v["buffer"]], dtype=dt, count=sp["count"] * nc,
-                                 offset=v.get("byteOffset", 0) + vd.get("byteOffset", 0)).reshape(-1, nc)
-            out = out.copy()
-            out[idx.astype(np.int64)] = vals
-        res = out.astype(np.float64) if ctype == _FLOAT else out
-        if a.get("normalized") and ctype != _FLOAT:
-            res = out.astype(np.float64) / float(np.iinfo(dt).max)
-        return res
+#: The reader's document (kept under this name for the readers below and the tests).
+_Doc = GltfDocument
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:

@@ -83,21 +83,6 @@ def _triangles(prim: dict, indices: np.ndarray) -> np.ndarray | None:
     return None
 
 
-def _image_bytes(doc, img: dict, k: int) -> bytes | None:
-    if "bufferView" in img:
-        v = doc.j["bufferViews"][img["bufferView"]]
-        buf = doc.buffers[v["buffer"]]
-        off = int(v.get("byteOffset", 0))
-        return bytes(buf[off: off + int(v["byteLength"])])
-    uri = img.get("uri")
-    if not uri:
-        return None
-    if uri.startswith("data:"):
-        return base64.b64decode(uri.split(",", 1)[1])
-    p = doc.path.parent / unquote(uri)
-    return p.read_bytes() if p.is_file() else None
-
-
 def read_look_tables(doc) -> tuple[list[Material], list[Texture], list[Image], list[str]]:
     """Materials, textures and images of a glTF document (images read from the GLB
     buffer, data URIs or files beside it). A missing image file becomes a warning, and
@@ -107,7 +92,7 @@ def read_look_tables(doc) -> tuple[list[Material], list[Texture], list[Image], l
     images: list[Image] = []
     image_map: dict[int, int] = {}
     for k, img in enumerate(j.get("images", [])):
-        data = _image_bytes(doc, img, k)
+        data = doc.image_bytes(img)
         if data is None:
             warnings.append(f"image {img.get('name') or img.get('uri') or k} is missing; its textures are dropped")
             continue
@@ -157,10 +142,10 @@ def read_gltf_scene(path: str | Path) -> tuple[np.ndarray, np.ndarray, Look]:
     Raises:
         InputError: not glTF 2.0, missing buffers, no triangle mesh.
     """
-    from autorig.io.gltf import _Doc
+    from autorig.io.gltf_doc import GltfDocument
 
     path = Path(path)
-    doc = _Doc(path)
+    doc = GltfDocument(path)
     j = doc.j
     nodes = j.get("nodes", [])
     meshes = j.get("meshes", [])
