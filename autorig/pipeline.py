@@ -1043,7 +1043,7 @@ class Models:
         import torch
 
         from autorig.models.joint_decode import decode_joints
-        from autorig.models.jointnet import sdf_to_input, tta_logits
+        from autorig.models.jointnet import read_logits, sdf_to_input
 
         hp = self.jointnet.hparams
         vs = float(sdf.spec.voxel_size)
@@ -1053,13 +1053,22 @@ class Models:
         vals = torch.as_tensor(np.asarray(sdf.values, dtype=np.float32), device=self.device)[None]
         x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
         dec = getattr(self.jointnet, "decode", None) or {}   # how this network's heatmaps are read
+        facing = None
         with torch.inference_mode():
-            if dec.get("tta"):
-                logits = tta_logits(self.jointnet, x) if pool is None else tta_logits_overlapped(self.jointnet, x, pool)
+            if dec.get("canonical"):
+                # labelled sides: read in the quarter turn that faces the body +Z (FacingNet's facing)
+                facing = self.predict_facing(vals, vs)
+                if facing is None:
+                    raise InputError("this JointNet reads the body turned to face +Z and needs facingnet.pt "
+                                     "beside jointnet.pt")
+                logits = read_logits(self.jointnet, x, dec, facing)
+            elif dec.get("tta") and pool is not None:
+                logits = tta_logits_overlapped(self.jointnet, x, pool)
             else:
-                logits = self.jointnet(x)[-1]
+                logits = read_logits(self.jointnet, x, dec)
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
-            facing = self.predict_facing(vals, vs) if (dec.get("w_facenet") or dec.get("w_side")) else None
+            if facing is None and (dec.get("w_facenet") or dec.get("w_side")):
+                facing = self.predict_facing(vals, vs)
         pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
                             dec, facing=facing)[0]
         return pos, conf.cpu().numpy()

@@ -16,6 +16,7 @@ augment:
   enabled: true
   flip_prob: 0.5        # left/right mirror of the grid along x, joint labels swapped
   yaw90: true           # random quarter turns about the grid's vertical axis (exact voxel permutation)
+  facing_noise_deg: 0.0 # decode.canonical: the facing that picks a sample's quarter turn is jittered by this (std)
 model:
   resolution: 64        # input grid; shards at another resolution are resampled (cell-centred trilinear)
   channels: 16
@@ -33,6 +34,9 @@ loss:
 decode:
   method: argmax        # argmax (per heatmap, as in the paper) | skeleton (autorig/models/joint_decode.py)
   tta: false            # at inference, average the heatmaps of the 8 grid symmetries (8x JointNet cost)
+  canonical: false      # labelled sides: grids turned by whole quarter turns to face +Z (training: the true
+                        # facing; inference: FacingNet's), one channel per joint and side, read by argmax
+  mirror_tta: true      # canonical: also read the mirrored view (2x JointNet cost)
   margin_voxels: 1.0    # peaks restricted to heatmap voxels with SDF <= this many input voxels
   k: 4                  # skeleton: local maxima kept per heatmap
   w_len: 1.0            # skeleton: bone-length prior weight (prior measured on the training split)
@@ -65,6 +69,14 @@ profiles:
     loss: {symmetric_pairs: true}
     decode: {method: skeleton}
     train: {batch_size: 2, lr: 2.0e-3, epochs: 3}
+  cpu_sides:
+    # the cpu network with labelled sides (issue 23): each pair's two joints get channels of their own, so
+    # they cannot merge on the midline; the facing (FacingNet's at inference) names left and right
+    model: {resolution: 64, channels: 16, stacks: 2, depth: 4, sigma: 3.27, stem: strided}
+    loss: {symmetric_pairs: false}
+    augment: {yaw90: false, facing_noise_deg: 15.0}
+    decode: {method: argmax, canonical: true, mirror_tta: true}
+    train: {batch_size: 2, lr: 1.0e-3, epochs: 12}
   paper:
     # Kim et al. 2021: 88^3 in, 44^3 heatmaps, 24 base channels, sigma 4.5 voxels at 88; Adam 3e-4, batch 4
     model: {resolution: 88, channels: 24, stacks: 2, depth: 3, sigma: 4.5, stem: full}

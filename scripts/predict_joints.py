@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     from autorig.io.atomic import atomic_write_bytes
     from autorig.models import load_model
     from autorig.models.joint_decode import decode_joints
-    from autorig.models.jointnet import tta_logits
+    from autorig.models.jointnet import read_logits
     from autorig.train.checkpoint import load_checkpoint
     from autorig.train.datasets import JointNetDataset, list_shards, read_shard, safe_name, shard_part
 
@@ -82,6 +82,11 @@ def main(argv=None) -> int:
 
         facing_net = load_facingnet(args.facing)
     tta = bool(decode.get("tta")) if not (args.tta or args.no_tta) else bool(args.tta)
+    decode["tta"] = tta
+    if decode.get("canonical") and facing_net is None:
+        print("predict_joints: error: this JointNet reads the body turned to face +Z (decode.canonical): "
+              "give --facing", file=sys.stderr)
+        return 1
     R = int(model.hparams["resolution"])
     out = Path(args.out)
     parts = out.with_name(out.name + ".parts")
@@ -102,9 +107,9 @@ def main(argv=None) -> int:
             b = ds[i]
             x = torch.from_numpy(b["input"])[None]
             with torch.inference_mode():
-                logits = tta_logits(model, x) if tta else model(x)[-1]
                 facing = (None if facing_net is None else
                           facing_from_sdf(facing_net, torch.from_numpy(b["sdf"])[None], float(b["voxel_size"])))
+                logits = read_logits(model, x, decode, facing)
             j = decode_joints(logits, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
                               np.array([float(b["voxel_size"])]), R, decode, facing=facing)[0]
             pred[i] = j

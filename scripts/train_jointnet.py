@@ -106,7 +106,14 @@ def main(argv=None) -> int:
     # The skeleton decoder's bone-length prior is a statistic of the training characters;
     # it goes into the saved config, so every checkpoint decodes the way it was validated.
     cfg["decode"]["prior"] = prior_from_shards(train_shards)
-    train_ds = JointNetDataset(train_shards, augment=ac["enabled"], flip_prob=ac["flip_prob"], yaw90=ac["yaw90"], **kw)
+    # decode.canonical: the grids are turned to face +Z and the channels are labelled (the pipeline turns
+    # by FacingNet's facing); validation turns by the true facing, so val MPJPE is with the facing known.
+    canonical = bool(cfg["decode"].get("canonical", False))
+    if canonical and lc.get("symmetric_pairs"):
+        raise InputError("decode.canonical trains labelled channels: set loss.symmetric_pairs=false")
+    kw["canonical"] = canonical
+    train_ds = JointNetDataset(train_shards, augment=ac["enabled"], flip_prob=ac["flip_prob"], yaw90=ac["yaw90"],
+                               facing_noise_deg=float(ac.get("facing_noise_deg", 0.0)), **kw)
     val_ds = JointNetDataset(val_shards, augment=False, **kw)
     bs = int(tc["batch_size"])
     train_loader, train_sampler = common.make_loader(train_ds, bs, rt, shuffle=True, seed=cfg["seed"],
@@ -159,7 +166,7 @@ def main(argv=None) -> int:
         train_ds.set_epoch(epoch)
         train_sampler.set_epoch(epoch, start=epoch_step * bs)
         model.train()
-        t0, loss_sum, n_seen = time.time(), 0.0, 0
+        t0, c0, loss_sum, n_seen = time.time(), time.process_time(), 0.0, 0
         bar = tqdm(train_loader, desc=f"epoch {epoch}", disable=not rt.is_main, leave=False)
         stop = False
         for batch in bar:
@@ -192,7 +199,7 @@ def main(argv=None) -> int:
         # ---------------------------------------------------------- validate, log, checkpoint
         val = validate(model, val_loader, rt, cfg)
         row = {"epoch": epoch, "step": step, "train_loss": loss_sum / max(n_seen, 1),
-               "lr": opt.param_groups[0]["lr"], "time_s": time.time() - t0, **val}
+               "lr": opt.param_groups[0]["lr"], "time_s": time.time() - t0, "cpu_s": time.process_time() - c0, **val}
         if rt.is_main:
             logger.log(row, step)
             print(f"epoch {epoch} step {step}: train {row['train_loss']:.5f} | val MPJPE {val['val_mpjpe']:.4f} h"

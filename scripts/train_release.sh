@@ -31,10 +31,20 @@
 #      validation split as a whole and both halves of its characters (tune_decoder.py --descent),
 #      and the export, with RotNet's test-time views (4 turns x mirror) written into rotnet.pt.
 #
+#   8. sides: JointNet with labelled sides (configs/jointnet.yaml profile cpu_sides: grids turned by whole
+#      quarter turns to face +Z, one channel per joint and side, argmax), fine-tuned from the shipped
+#      network on configs/data/cpu_all.yaml (all 186 rigged characters of ../shared and anny bodies),
+#      beside it FacingNet fine-tuned on the same data (its facing picks the turn at inference). Trained to
+#      convergence over several sessions: a session that ends mid-run commits each run's last.pt and
+#      metrics.csv under training/ (scripts/training_state.sh save), and a new machine restores them
+#      (restore, done here) and resumes. RotNet and SkinNet on its predictions and the export follow once
+#      the JointNet curve has flattened.
+#
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"); BASE_WEIGHTS=DIR with
+#   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stage sides only
+#                when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -234,4 +244,23 @@ if [[ " $STAGES " == *" descent "* ]]; then
   DATA="$ROOT/cpu_real"
   # stage 5's RotNet was trained before configs/rotnet.yaml had its test-time views
   decoder_stage "${ELBOW_RUNS:-$RUNS/elbow}/jointnet/tuned.pt" "$RUNS/descent" --descent --rotnet-views 4
+fi
+
+if [[ " $STAGES " == *" sides "* ]]; then
+  R8="$RUNS/sides"
+  DATA="$ROOT/cpu_all"
+  # the network it starts from: the shipped release's, copied once so the run records what it began with
+  mkdir -p "$R8/init"
+  [ -f "$R8/init/jointnet.pt" ] || cp "${PREV_WEIGHTS:-autorig/weights}/jointnet.pt" "$R8/init/jointnet.pt"
+  [ -f "$R8/init/facingnet.pt" ] || cp "${PREV_WEIGHTS:-autorig/weights}/facingnet.pt" "$R8/init/facingnet.pt"
+  bash scripts/training_state.sh restore "$R8"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R8/facingnet") \
+    data.root="$DATA" out_dir="$R8/facingnet" threads="$THREADS" train.epochs=6 train.lr=3.0e-4 \
+    train.init_from="$R8/init/facingnet.pt" train.val_every_steps=500 &
+  fn=$!
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R8/jointnet") profile=cpu_sides \
+    data.root="$DATA" out_dir="$R8/jointnet" threads="$THREADS" train.init_from="$R8/init/jointnet.pt" \
+    train.val_every_steps=500 train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
+  wait "$fn"
 fi

@@ -148,7 +148,7 @@ def main(argv=None) -> int:
         train_ds.set_epoch(epoch)
         train_sampler.set_epoch(epoch, start=epoch_step * bs)
         model.train()
-        t0, loss_sum, n_seen = time.time(), 0.0, 0
+        t0, c0, loss_sum, n_seen = time.time(), time.process_time(), 0.0, 0
         bar = tqdm(train_loader, desc=f"epoch {epoch}", disable=not rt.is_main, leave=False)
         stop = False
         for batch in bar:
@@ -183,7 +183,7 @@ def main(argv=None) -> int:
         for name, loader in val_loaders:
             val.update(validate(model, loader, rt, cfg["filter"], prefix=name))
         row = {"epoch": epoch, "step": step, "train_loss": loss_sum / max(n_seen, 1),
-               "lr": opt.param_groups[0]["lr"], "time_s": time.time() - t0, **val}
+               "lr": opt.param_groups[0]["lr"], "time_s": time.time() - t0, "cpu_s": time.process_time() - c0, **val}
         if rt.is_main:
             logger.log(row, step)
             print(f"epoch {epoch} step {step}: train {row['train_loss']:.4f} | val L1 {val['val_l1']:.4f} "

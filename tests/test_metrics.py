@@ -239,3 +239,28 @@ def test_far_and_mirrored_counts_side_swaps(seed):
     valid[sk.JOINT_INDEX["LeftToeBase"]] = False
     far_v, mir_v = M.far_and_mirrored(swapped, gt, h, valid)
     assert mir_v == pytest.approx((len(legs) - 1) / (sk.NUM_JOINTS - 1))
+
+
+def test_collapsed_pairs_counts_pairs_closer_than_half_their_true_distance():
+    from autorig.evaluate.metrics import COLLAPSE_PAIRS, collapsed_pairs
+    from autorig.skeleton import JOINT_INDEX
+
+    rng = np.random.default_rng(0)
+    gt = rng.normal(size=(22, 3))
+    assert not collapsed_pairs(gt, gt).any()
+    # a shifted, turned copy of the truth collapses nothing: only the pairs' own spacing counts
+    c, s = np.cos(0.7), np.sin(0.7)
+    assert not collapsed_pairs(gt @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]).T + 3.0, gt).any()
+    pred = gt.copy()
+    a, b = JOINT_INDEX["LeftUpLeg"], JOINT_INDEX["RightUpLeg"]
+    mid = (gt[a] + gt[b]) / 2
+    pred[a], pred[b] = mid + 0.24 * (gt[a] - gt[b]), mid - 0.24 * (gt[a] - gt[b])   # 0.48 of the true distance
+    got = collapsed_pairs(pred, gt)
+    assert got.tolist() == [p == (a, b) for p in COLLAPSE_PAIRS]
+    pred[a], pred[b] = mid + 0.26 * (gt[a] - gt[b]), mid - 0.26 * (gt[a] - gt[b])   # 0.52: not collapsed
+    assert not collapsed_pairs(pred, gt).any()
+    # a pair with an unscored joint is not counted
+    pred[a] = pred[b] = mid
+    valid = np.ones(22, bool)
+    valid[a] = False
+    assert collapsed_pairs(pred, gt).any() and not collapsed_pairs(pred, gt, valid).any()

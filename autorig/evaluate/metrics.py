@@ -212,6 +212,33 @@ def far_and_mirrored(pred: np.ndarray, gt: np.ndarray, height: float, valid: np.
     return float(far[keep].sum() / n), float(mirrored[keep].sum() / n)
 
 
+#: The left/right pairs whose collapse onto the midline is counted (clavicles, hips, feet, hands): the
+#: pairs closest together, which a summed left+right heatmap merges into one peak.
+COLLAPSE_PAIRS: tuple[tuple[int, int], ...] = tuple((sk.JOINT_INDEX["Left" + n], sk.JOINT_INDEX["Right" + n])
+                                                   for n in ("Shoulder", "UpLeg", "Foot", "Hand"))
+
+
+def collapsed_pairs(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None,
+                    ratio: float = 0.5) -> np.ndarray:
+    """Which of :data:`COLLAPSE_PAIRS` the prediction collapses: its two joints closer than ``ratio``
+    times their true distance.
+
+    Args:
+        pred, gt: (22, 3) joints in the 22-joint order.
+        valid: (22,) bool, joints to score (a pair counts only when both of its joints are scored).
+    Returns:
+        (4,) bool, False for pairs not scored.
+    """
+    pred, gt = np.asarray(pred, float), np.asarray(gt, float)
+    keep = np.ones(len(gt), bool) if valid is None else np.asarray(valid, bool)
+    out = np.zeros(len(COLLAPSE_PAIRS), bool)
+    for i, (a, b) in enumerate(COLLAPSE_PAIRS):
+        true = np.linalg.norm(gt[a] - gt[b])
+        if keep[a] and keep[b] and true > 0:
+            out[i] = np.linalg.norm(pred[a] - pred[b]) < ratio * true
+    return out
+
+
 def matched_mpjpe(pred: np.ndarray, gt: np.ndarray, height: float) -> float:
     """MPJPE for skeletons of different topology: mean distance over the Hungarian pairs.
 

@@ -531,7 +531,7 @@ class ExternalMethod(Method):
 # Scoring
 # --------------------------------------------------------------------------------------
 
-METRIC_KEYS = ("mpjpe", "far_joints", "mirrored_joints", "s_emd", "iou", "precision", "recall", "cd_j2j", "cd_j2b", "cd_b2b",
+METRIC_KEYS = ("mpjpe", "far_joints", "mirrored_joints", "pairs_collapsed", "s_emd", "iou", "precision", "recall", "cd_j2j", "cd_j2b", "cd_b2b",
                "skin_precision", "skin_recall", "skin_l1", "skin_dist_avg", "skin_dist_max",
                "unposed_error", "repose_error", "rot_err", "rot_err_nonleaf")
 #: joints whose global rotation the posed joint positions constrain (leaves' are free)
@@ -564,6 +564,8 @@ def score(sample: Sample, pred: Prediction, tolerance: np.ndarray) -> tuple[dict
         # the partner's GT is needed even when it is not scored, so the full 22 go in
         full = np.asarray(pred.joints, np.float64)
         out["far_joints"], out["mirrored_joints"] = M.far_and_mirrored(full, sample.joints, h, valid)
+        # 1 for a pose with any of its clavicles, hips, feet or hands collapsed: its mean is the share of poses
+        out["pairs_collapsed"] = float(M.collapsed_pairs(full, sample.joints, valid).any())
     else:
         r, c, cost = M.hungarian_match(P, gt)
         out["mpjpe"] = float(cost[r, c].mean() / h)

@@ -17,6 +17,7 @@ TABLE1_COLUMNS = (("mpjpe", "MPJPE ↓", "len"), ("s_emd", "S-EMD ↓", "len"), 
 EXTRA_COLUMNS = (
     ("cd_j2j", "CD-J2J ↓", "len"), ("cd_j2b", "CD-J2B ↓", "len"), ("cd_b2b", "CD-B2B ↓", "len"),
     ("far_joints", "> 0.1 h ↓", "pct"), ("mirrored_joints", "mirrored ↓", "pct"),
+    ("pairs_collapsed", "pairs collapsed ↓", "pct"),
     ("skin_precision", "Skin P ↑", "pct"), ("skin_recall", "Skin R ↑", "pct"), ("skin_l1", "Skin L1 ↓", "len"),
     ("skin_dist_avg", "Skin dist ↓", "len"), ("unposed_error", "Unposed ↓", "len"),
     ("repose_error", "Re-pose ↓", "len"), ("rot_err_nonleaf", "Rot non-leaf ↓", "deg"),
@@ -63,6 +64,7 @@ def extra_table(ours: Mapping[str, Mapping[str, float]]) -> str:
 
 #: The per-group table's columns: Table 1's, then the rotation and skinning errors.
 GROUP_COLUMNS = TABLE1_COLUMNS + (("far_joints", "> 0.1 h ↓", "pct"), ("mirrored_joints", "mirrored ↓", "pct"),
+                                  ("pairs_collapsed", "pairs collapsed ↓", "pct"),
                                   ("skin_precision", "Skin P ↑", "pct"), ("skin_recall", "Skin R ↑", "pct"),
                                   ("unposed_error", "Unposed ↓", "len"),
                                   ("rot_err_nonleaf", "Rot non-leaf ↓", "deg"), ("skin_l1", "Skin L1 ↓", "len"))

@@ -20,6 +20,7 @@ Gaussian peak), mapped to world by :class:`autorig.geometry.voxel.GridSpec`.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -438,3 +439,112 @@ def tta_logits(model: "JointNet", x: torch.Tensor) -> torch.Tensor:
         (B, 22, R/2, R/2, R/2).
     """
     return tta_combine(*(model(tta_views(x, m))[-1].float() for m in (False, True)))
+
+
+# --------------------------------------------------------------------------- labelled sides in a canonical facing
+#
+# Why: a JointNet that sees every yaw cannot tell its left from its right at the cpu profile's size, so
+# its pairs were learnt unlabelled (``loss.symmetric_pairs``) and the two Gaussians of a pair summed in one
+# channel; closer than about 2 sigma (clavicles, hips) they merge into one peak on the midline. Turned by
+# whole quarter turns so that the body faces +Z within +-45 degrees, left is +X: every channel learns one
+# joint of one side, as in the paper, whose characters all face +Z. Quarter turns are exact voxel
+# permutations (no resampling blur, nothing clipped at the grid's corners). At inference FacingNet's
+# facing picks the turn (``decode.canonical``).
+
+
+def facing_quarter_turns(facing) -> np.ndarray:
+    """Quarter turns (:func:`yaw90_sample`'s convention) that bring a facing nearest +Z.
+
+    One turn maps a vector's (x, z) to (z, -x), so after k turns the forward component is
+    fz, -fx, -fz, fx for k = 0, 1, 2, 3; the largest wins (the turned facing is then within
+    45 degrees of +Z about the vertical).
+
+    Args:
+        facing: (..., 3) forward directions in the grid's frame (Y up).
+    Returns:
+        (...,) int64 in 0..3.
+    """
+    f = np.asarray(facing, dtype=np.float64)
+    return np.argmax(np.stack([f[..., 2], -f[..., 0], -f[..., 2], f[..., 0]], axis=-1), axis=-1).astype(np.int64)
+
+
+def facing_of_joints(joints: np.ndarray) -> np.ndarray:
+    """Forward direction of a skeleton, as :func:`autorig.models.facingnet.facing_target` defines it.
+
+    Args:
+        joints: (22, 3) or (B, 22, 3) posed joints.
+    Returns:
+        (3,) or (B, 3) unit vectors.
+    """
+    from autorig.models.facingnet import facing_target
+
+    j = np.asarray(joints, dtype=np.float64)
+    out = facing_target(torch.as_tensor(j.reshape(-1, *j.shape[-2:]))).numpy()
+    return out.reshape(j.shape[:-2] + (3,))
+
+
+def canonical_turns_for(joints: np.ndarray, rng: np.random.Generator | None = None, noise_deg: float = 0.0) -> int:
+    """The quarter turns a training sample is given (:func:`facing_quarter_turns` of its skeleton's
+    facing), the facing first turned about the vertical by Gaussian noise of ``noise_deg``: near the
+    +-45 degree boundary the network then also sees bodies a little beyond it, as a FacingNet error
+    of that size will show them.
+
+    Args:
+        joints: (22, 3) posed joints in the grid's frame.
+    """
+    f = facing_of_joints(joints)
+    if rng is not None and noise_deg > 0:
+        a = math.radians(float(rng.normal(0.0, noise_deg)))
+        c, s = math.cos(a), math.sin(a)
+        f = np.array([c * f[0] + s * f[2], f[1], -s * f[0] + c * f[2]])
+    return int(facing_quarter_turns(f))
+
+
+def canonical_logits(model: "JointNet", x: torch.Tensor, turns, mirror: bool = True) -> torch.Tensor:
+    """Last-stack logits of a labelled-sides JointNet (``decode.canonical``), in the input's frame.
+
+    Each grid is turned by its ``turns`` (:func:`facing_quarter_turns` of its facing), read, and the
+    heatmaps turned back. With ``mirror`` the mirrored view (x flipped, which keeps the facing's
+    quarter, left and right channels swapped back) is averaged in: the one symmetry the network was
+    trained under that leaves the facing where it is.
+
+    Args:
+        x: (B, 1, R, R, R) network input.
+        turns: (B,) quarter turns.
+    Returns:
+        (B, 22, R/2, R/2, R/2).
+    """
+    turns = [int(t) for t in np.asarray(turns).reshape(-1)]
+    flip = torch.as_tensor(FLIP_PERMUTATION, device=x.device)
+    views = torch.cat([_turn(x[b:b + 1], turns[b]) for b in range(len(turns))])
+    B = len(turns)
+    if mirror:
+        views = torch.cat([views, torch.flip(views, dims=[-3])])
+    out = model(views)[-1].float()
+    canon = out[:B]
+    if mirror:
+        canon = 0.5 * (canon + torch.flip(out[B:], dims=[-3])[:, flip])
+    return torch.cat([_turn(canon[b:b + 1], 4 - turns[b]) for b in range(B)])
+
+
+@torch.no_grad()
+def read_logits(model: "JointNet", x: torch.Tensor, decode: dict, facing=None) -> torch.Tensor:
+    """Last-stack logits the way the checkpoint's decoder says its network is read: turned to face
+    +Z by ``facing`` (``decode.canonical``), averaged over the 8 grid symmetries (``decode.tta``),
+    or one plain pass.
+
+    Args:
+        x: (B, 1, R, R, R) network input.
+        facing: (B, 3) forward directions (FacingNet's), needed for ``decode.canonical``.
+    Raises:
+        ValueError: a canonical network without a facing.
+    """
+    if decode.get("canonical"):
+        if facing is None:
+            raise ValueError("this JointNet reads the body turned to face +Z: it needs a facing (FacingNet)")
+        f = facing.detach().cpu().numpy() if isinstance(facing, torch.Tensor) else np.asarray(facing)
+        return canonical_logits(model, x, facing_quarter_turns(f.reshape(-1, 3)),
+                                mirror=bool(decode.get("mirror_tta", True)))
+    if decode.get("tta"):
+        return tta_logits(model, x)
+    return model(x)[-1]

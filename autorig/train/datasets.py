@@ -203,9 +203,14 @@ class JointNetDataset(_ShardDataset):
     KEYS = ("sdf", "grid_origin", "voxel_size", "norm_scale")
 
     def __init__(self, shards, resolution: int, clip_voxels: float = 8.0, seed: int = 0, augment: bool = False,
-                 flip_prob: float = 0.5, yaw90: bool = True, max_poses: int | None = None):
+                 flip_prob: float = 0.5, yaw90: bool = True, max_poses: int | None = None, canonical: bool = False,
+                 facing_noise_deg: float = 0.0):
         self.resolution, self.clip_voxels = int(resolution), float(clip_voxels)
         self.flip_prob, self.yaw90 = float(flip_prob), bool(yaw90)
+        # canonical: every grid turned by the quarter turns that bring its skeleton's facing nearest +Z
+        # (autorig.models.jointnet.canonical_turns_for; with augment, of a facing jittered by
+        # facing_noise_deg), in place of random quarter turns; validation turns by the true facing.
+        self.canonical, self.facing_noise_deg = bool(canonical), float(facing_noise_deg)
         self.sdf, self.joints, self.origin, self.vsize, self.height = [], [], [], [], []
         super().__init__(shards, seed, augment, max_poses)
 
@@ -219,7 +224,7 @@ class JointNetDataset(_ShardDataset):
     def __getitem__(self, i):
         from autorig.geometry.voxel import GridSpec
 
-        from autorig.models.jointnet import flip_sample, heatmap_spec, sdf_to_input, yaw90_sample
+        from autorig.models.jointnet import canonical_turns_for, flip_sample, heatmap_spec, sdf_to_input, yaw90_sample
 
         s, p = self.index[i]
         sdf = self.sdf[s][p].astype(np.float32)
@@ -231,13 +236,15 @@ class JointNetDataset(_ShardDataset):
         spec = GridSpec(origin=origin, voxel_size=vs, resolution=R)
         joints = self.joints[s][p]
         mask = self.joint_masks[s]
-        if self.augment:
-            rng = self.rng(i)
+        if self.augment or self.canonical:
+            rng = self.rng(i) if self.augment else None
             jidx = np.asarray(spec.world_to_grid(joints), dtype=np.float64)
-            if rng.random() < self.flip_prob:
+            if self.canonical:
+                sdf, jidx = yaw90_sample(sdf, jidx, canonical_turns_for(joints, rng, self.facing_noise_deg))
+            if rng is not None and rng.random() < self.flip_prob:
                 sdf, jidx = flip_sample(sdf, jidx)
                 mask = mask[_FLIP]
-            if self.yaw90:
+            if rng is not None and self.yaw90 and not self.canonical:
                 sdf, jidx = yaw90_sample(sdf, jidx, int(rng.integers(4)))
             joints = np.asarray(spec.grid_to_world(jidx), dtype=np.float64)
         hm = np.asarray(heatmap_spec(origin, vs, R).world_to_grid(joints), dtype=np.float32)

@@ -5,9 +5,22 @@ import csv
 from pathlib import Path
 
 
+def cpu_hours(rows: list[dict]) -> list[float]:
+    """Cumulative CPU-hours at each row of a metrics log: the sum of the rows' ``cpu_s`` (the trainer
+    process's CPU time per segment, validation included; a resumed run keeps adding to it). Rows
+    without it count their wall ``time_s``, which is the CPU time of a one-thread run on a free core."""
+    total, out = 0.0, []
+    for r in rows:
+        v = r.get("cpu_s") or r.get("time_s") or 0.0
+        total += float(v)
+        out.append(total / 3600.0)
+    return out
+
+
 def plot_curves(metrics_csv: str | Path, out_png: str | Path, metrics: list[str], title: str = "",
-                train_key: str = "train_loss") -> Path:
-    """Plot ``train_key`` and the given validation ``metrics`` against the training step.
+                train_key: str = "train_loss", x: str = "step") -> Path:
+    """Plot ``train_key`` and the given validation ``metrics`` against the training step
+    (``x="step"``) or the CPU-hours spent (``x="cpu_hours"``, :func:`cpu_hours`).
 
     One panel per metric (the training loss first); writes ``out_png`` atomically.
     """
@@ -23,13 +36,15 @@ def plot_curves(metrics_csv: str | Path, out_png: str | Path, metrics: list[str]
         rows = list(csv.DictReader(f))
     if not rows:
         raise ValueError(f"{metrics_csv}: no rows")
-    steps = [float(r["step"]) for r in rows]
+    if x not in ("step", "cpu_hours"):
+        raise ValueError(f"x must be step or cpu_hours, not {x!r}")
+    steps = [float(r["step"]) for r in rows] if x == "step" else cpu_hours(rows)
     keys = [train_key] + list(metrics)
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.4), squeeze=False)
     for ax, k in zip(axes[0], keys):
         ys = [float(r[k]) for r in rows]
         ax.plot(steps, ys, marker="o", ms=3)
-        ax.set_xlabel("step")
+        ax.set_xlabel("step" if x == "step" else "CPU-hours")
         ax.set_title(k)
         ax.grid(alpha=0.3)
         ax.annotate(f"{ys[-1]:.4g}", (steps[-1], ys[-1]), textcoords="offset points", xytext=(-10, 8), fontsize=8)

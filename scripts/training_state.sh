@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# The resumable state of a multi-session training stage, kept in the repository under training/ (one
+# checkpoint per network, replaced each time, plus its metrics log for the learning curve), so that a new
+# machine continues a run instead of starting over (the dataset is rebuilt by the recipe).
+#
+#   bash scripts/training_state.sh save RUN_DIR      # RUN_DIR/<net>/last.pt -> training/<net>.pt (+ metrics.csv)
+#   bash scripts/training_state.sh restore RUN_DIR   # training/<net>.pt -> RUN_DIR/<net>/last.pt where RUN_DIR has none
+#
+# A run folder's last.pt is newer than the committed one whenever both exist, so restore never overwrites it.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cmd=${1:?save or restore}
+run=${2:?run folder}
+mkdir -p training
+case "$cmd" in
+  save)
+    for d in "$run"/*/; do
+      net=$(basename "$d")
+      [ -f "$d/last.pt" ] || continue
+      # strip nothing: the optimiser and scheduler state are what makes it resumable
+      cp "$d/last.pt" "training/$net.pt.tmp" && mv "training/$net.pt.tmp" "training/$net.pt"
+      [ -f "$d/metrics.csv" ] && cp "$d/metrics.csv" "training/${net}_metrics.csv"
+      echo "saved $d/last.pt -> training/$net.pt"
+    done
+    du -ch training/*.pt | tail -1
+    ;;
+  restore)
+    for f in training/*.pt; do
+      [ -f "$f" ] || continue
+      net=$(basename "$f" .pt)
+      if [ ! -f "$run/$net/last.pt" ]; then
+        mkdir -p "$run/$net"
+        cp "$f" "$run/$net/last.pt"
+        [ -f "training/${net}_metrics.csv" ] && cp "training/${net}_metrics.csv" "$run/$net/metrics.csv"
+        echo "restored training/$net.pt -> $run/$net/last.pt"
+      fi
+    done
+    ;;
+  *) echo "training_state.sh: unknown command $cmd (save | restore)" >&2; exit 2 ;;
+esac
