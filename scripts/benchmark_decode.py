@@ -47,7 +47,7 @@ def main(argv=None) -> int:
 
     from autorig.models import load_model
     from autorig.models.joint_decode import decode_joints
-    from autorig.models.jointnet import sdf_to_input, tta_logits
+    from autorig.models.jointnet import canonical_logits, sdf_to_input, tta_logits
     from autorig.train.checkpoint import load_checkpoint
 
     torch.set_num_threads(args.threads)
@@ -75,6 +75,8 @@ def main(argv=None) -> int:
     with torch.inference_mode():
         rows.append(("forward (1 view)", median_s(lambda: net(x)[-1], args.reps)))
         rows.append(("forward, 8-view TTA", median_s(lambda: tta_logits(net, x), max(2, args.reps // 4))))
+        # labelled sides (decode.canonical): the grid turned to face +Z, plus its mirrored view
+        rows.append(("forward, canonical x2", median_s(lambda: canonical_logits(net, x, np.array([1])), args.reps)))
     dec = lambda cfg: decode_joints(logits, sdf_t, origin[None], np.array([vs]), R, cfg)  # noqa: E731
     rows.append(("decode argmax", median_s(lambda: dec({"method": "argmax"}), args.reps)))
     rows.append(("decode skeleton", median_s(lambda: dec(skel), args.reps)))

@@ -15,6 +15,7 @@ mkdir -p training
 case "$cmd" in
   save)
     for d in "$run"/*/; do
+      d=${d%/}
       net=$(basename "$d")
       [ -f "$d/last.pt" ] || continue
       # strip nothing: the optimiser and scheduler state are what makes it resumable

@@ -103,3 +103,21 @@ def test_epoch_sampler_shards_and_resumes():
     r1 = EpochSampler(10, seed=4, rank=1, world_size=2)
     assert sorted(list(r0) + list(r1)) == list(range(10))
     assert len(list(EpochSampler(7, rank=1, world_size=2))) == 4  # padded like DistributedSampler
+
+
+def test_curves_against_cpu_hours_accumulate_the_logged_cpu_time(tmp_path):
+    """A resumed run keeps adding segments: the x axis is their cumulative CPU time; rows logged
+    without it count their wall time."""
+    from autorig.train.plots import cpu_hours, plot_curves
+
+    rows = [{"step": "500", "cpu_s": "1800", "time_s": "900"}, {"step": "1000", "cpu_s": "3600", "time_s": "1900"},
+            {"step": "1500", "time_s": "1800"}]
+    assert cpu_hours(rows) == [0.5, 1.5, 2.0]
+    csv = tmp_path / "metrics.csv"
+    csv.write_text("step,train_loss,cpu_s,time_s,val_mpjpe\n500,0.1,1800,900,0.05\n1000,0.08,3600,1900,0.04\n")
+    out = plot_curves(csv, tmp_path / "c.png", ["val_mpjpe"], x="cpu_hours")
+    assert out.stat().st_size > 1000
+    import pytest
+
+    with pytest.raises(ValueError):
+        plot_curves(csv, tmp_path / "d.png", ["val_mpjpe"], x="minutes")
