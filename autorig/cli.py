@@ -11,7 +11,7 @@ import importlib
 import os
 import sys
 
-from autorig.errors import AutorigError
+from autorig.errors import AutorigError, one_line
 
 #: Subcommand modules under ``autorig.commands``, in menu order.
 COMMANDS: tuple[str, ...] = ("info", "pose", "rig", "demo", "animate", "view")
@@ -52,11 +52,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line(e: BaseException) -> str:
-    msg = str(e).strip() or type(e).__name__
-    return " ".join(msg.split())
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -66,11 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(run(args) or 0)
     except AutorigError as e:
-        print(f"autorig: error: {_one_line(e)}", file=sys.stderr)
+        print(f"autorig: error: {one_line(e)}", file=sys.stderr)
         return 1
     except (OSError, ValueError) as e:
         # Unreadable paths and malformed files surface as these from the readers we call.
-        print(f"autorig: error: {_one_line(e)}", file=sys.stderr)
+        print(f"autorig: error: {one_line(e)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("autorig: interrupted", file=sys.stderr)
@@ -78,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # a bug, not bad input: still one line, with a way to see more
         if os.environ.get("AUTORIG_DEBUG"):
             raise
-        print(f"autorig: internal error: {type(e).__name__}: {_one_line(e)} (set AUTORIG_DEBUG=1 for the traceback)",
+        print(f"autorig: internal error: {type(e).__name__}: {one_line(e)} (set AUTORIG_DEBUG=1 for the traceback)",
               file=sys.stderr)
         return 2
 

@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="also write the rows here")
     args = ap.parse_args(argv)
 
-    from autorig.commands.rig import rig_to_folder
+    from autorig.commands.rig_folder import rig_to_folder
     from autorig.io.fbx_export import bpy_available, inspect_in_blender
     from autorig.pipeline import Pipeline
 

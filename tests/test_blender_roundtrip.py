@@ -29,7 +29,7 @@ def hausdorff(a: np.ndarray, b: np.ndarray) -> float:
 
 @pytest.fixture(scope="module")
 def rigged(tmp_path_factory):
-    from autorig.commands.rig import rig_to_folder
+    from autorig.commands.rig_folder import rig_to_folder
     from autorig.pipeline import Pipeline
 
     d = tmp_path_factory.mktemp("blender")

@@ -186,7 +186,7 @@ def test_demo(tmp_path, weights):
 
 def test_animate(tmp_path):
     from autorig.commands.demo import POSES, pose_rotations, procedural_bind_joints
-    from autorig.commands.rig import rig_to_folder
+    from autorig.commands.rig_folder import rig_to_folder
     from autorig.io.bvh import write_bvh_22
     from autorig.io.character import load_rigged
     from autorig.pipeline import Pipeline

@@ -44,7 +44,8 @@ def test_fbx_without_the_extra_fails_at_once_and_writes_nothing(tmp_path):
 
 
 def test_fbx_is_listed_but_not_a_default_format():
-    from autorig.commands.rig import DEFAULT_FORMATS, FORMATS, parse_formats
+    from autorig.commands.rig import parse_formats
+    from autorig.commands.rig_folder import DEFAULT_FORMATS, FORMATS
 
     assert "fbx" in FORMATS and "fbx" not in DEFAULT_FORMATS
     assert parse_formats("glb,fbx") == ["glb", "fbx"]
@@ -59,7 +60,7 @@ bpy_required = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def rigged_fbx(tmp_path_factory):
-    from autorig.commands.rig import rig_to_folder
+    from autorig.commands.rig_folder import rig_to_folder
     from autorig.pipeline import Pipeline
 
     d = tmp_path_factory.mktemp("fbx")
@@ -114,7 +115,7 @@ def test_a_failing_fbx_writer_leaves_no_output(tmp_path, monkeypatch):
     """Whatever goes wrong in Blender becomes one InputError, and the atomic output folder
     is not created (the GLB written before it is not left behind either)."""
     import autorig.io.fbx_export as fe
-    from autorig.commands.rig import rig_to_folder
+    from autorig.commands.rig_folder import rig_to_folder
     from autorig.errors import InputError
     from autorig.pipeline import Pipeline
 

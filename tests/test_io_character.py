@@ -213,7 +213,8 @@ def _armatured_gltf(path: Path, A: np.ndarray, mesh_node: str, posed: bool, matr
     _sys.path.insert(0, str(Path(__file__).resolve().parent))
     from test_io_gltf import make_character
 
-    from autorig.io.gltf import _ARRAY_BUFFER, _FLOAT, _UINT, _USHORT, _Builder, _glb_bytes, _top4
+    from autorig.io.glb_attributes import top4_influences
+    from autorig.io.gltf import _ARRAY_BUFFER, _FLOAT, _UINT, _USHORT, _Builder, _glb_bytes
 
     verts, faces, weights, b = make_character()
     Ainv = np.linalg.inv(A)
@@ -223,7 +224,7 @@ def _armatured_gltf(path: Path, A: np.ndarray, mesh_node: str, posed: bool, matr
     ibm = np.linalg.inv(T) @ A  # inverse of the joints' armature-relative bind matrices
     bl = _Builder()
     pos = bl.add(vs.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER, minmax=True)
-    ji, jw = _top4(weights)
+    ji, jw = top4_influences(weights)
     jo = bl.add(ji.astype(np.uint16), _USHORT, "VEC4", _ARRAY_BUFFER)
     wo = bl.add(jw, _FLOAT, "VEC4", _ARRAY_BUFFER)
     ind = bl.add(faces.reshape(-1).astype(np.uint32), _UINT, "SCALAR")
@@ -288,7 +289,7 @@ def test_detached_weighted_bone_goes_to_the_nearest_joint():
     the chain, and weightless ones, are left to the usual folding."""
     import numpy as np
 
-    from autorig.io.character import detached_bone_targets
+    from autorig.io.character_model import detached_bone_targets
     from autorig.skeleton import JOINT_INDEX, JOINT_NAMES, match_skeleton
 
     names = ["Root"] + list(JOINT_NAMES) + ["HatBone", "Prop"]

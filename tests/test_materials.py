@@ -74,7 +74,7 @@ def pipeline():
 
 
 def rig(pipeline, src: Path, out: Path, formats=("glb", "obj", "json")):
-    from autorig.commands.rig import rig_to_folder
+    from autorig.commands.rig_folder import rig_to_folder
 
     result, written, _ = rig_to_folder(src, out, formats=list(formats), pipeline=pipeline)
     return result

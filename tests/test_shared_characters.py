@@ -132,7 +132,8 @@ def test_gltf_rest_pose_skinning_matches_the_spec(shared_data):
     formula ``sum_j w_j W_j IBM_j v`` on the raw accessors, for a file whose nodes rest in
     the bind pose (Casual) and one whose nodes rest in an animation pose (Cow)."""
     from autorig.geometry.kinematics import lbs
-    from autorig.io.character import _world_chain, load_rigged
+    from autorig.io.character import load_rigged
+    from autorig.io.character_model import world_chain
     from autorig.io.gltf import _Doc, _primitives, _trs_matrix
 
     for rel in ("quaternius_ultimate_modular_women_glb/Casual.glb", "quaternius_ultimate_animated_characters/Cow.gltf"):
@@ -146,7 +147,7 @@ def test_gltf_rest_pose_skinning_matches_the_spec(shared_data):
                 parent[ch] = i
         L = np.stack([_trs_matrix(np.array(n.get("translation", [0.0] * 3)), np.array(n.get("rotation", [0, 0, 0, 1.0])),
                                   np.array(n.get("scale", [1.0] * 3))) for n in nodes])
-        W = _world_chain(L, parent)
+        W = world_chain(L, parent)
         ref = []
         for n in nodes:
             if "mesh" not in n or "skin" not in n:
@@ -172,7 +173,8 @@ def test_unskinned_rule_on_kaykit(shared_data):
     skin weight) and helmets and capes on the head and chest: the former are dropped,
     the latter kept as rigid parts of their bone, and both lists are recorded."""
     from autorig.data.characters import load_rigged_character
-    from autorig.io.character import UNSKINNED_RULE, load_rigged
+    from autorig.io.character import load_rigged
+    from autorig.io.character_model import UNSKINNED_RULE
     from autorig.skeleton import JOINT_INDEX
 
     path = shared_data / "characters" / "kaykit_adventurers" / "Knight.glb"

@@ -36,12 +36,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
-class UsageError(Exception):
-    pass
-
-
 def run(args) -> int:
-    from autorig.errors import AutorigError
+    from autorig.errors import AutorigError, UsageError
 
     try:
         if args.stride < 1 or args.frames < 1:

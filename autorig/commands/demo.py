@@ -378,7 +378,8 @@ def default_character(kind: str = "auto", pose: str = "walk", seed: int = 0,
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from autorig.commands.rig import DEFAULT_FORMATS, add_common_options
+    from autorig.commands.rig import add_common_options
+    from autorig.commands.rig_folder import DEFAULT_FORMATS
 
     p = subparsers.add_parser(
         "demo", help="rig a built-in posed character end to end and write ./autorig-demo/",
@@ -398,8 +399,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from autorig.commands.rig import UsageError, _one_line, parse_formats, thread_count, rig_to_folder, write_obj_arrays
-    from autorig.errors import AutorigError
+    from autorig.commands.rig import parse_formats, thread_count
+    from autorig.commands.rig_folder import rig_to_folder, write_obj_arrays
+    from autorig.errors import AutorigError, UsageError, one_line
     from autorig.pipeline import MeshInputError
 
     try:
@@ -421,10 +423,10 @@ def run(args) -> int:
         print(f"autorig demo: error: {e}", file=sys.stderr)
         return 2
     except MeshInputError as e:
-        print(f"autorig: error: {_one_line(e)}", file=sys.stderr)
+        print(f"autorig: error: {one_line(e)}", file=sys.stderr)
         return e.exit_code
     except (AutorigError, OSError, ValueError) as e:
-        print(f"autorig: error: {_one_line(e)}", file=sys.stderr)
+        print(f"autorig: error: {one_line(e)}", file=sys.stderr)
         return 1
     out = Path(args.output)
     for w in result.warnings:

@@ -16,23 +16,20 @@ report.json     mesh stats, per-stage timings, warnings, outputs
 
 Everything is in file units with Y up (see :mod:`autorig.pipeline`). The output
 folder is written atomically. Exit codes: :data:`autorig.pipeline.EXIT_CODES`.
+
+This module is the command (options, messages, exit codes); the rig of one input into
+one folder is :mod:`autorig.commands.rig_folder`, a batch :mod:`autorig.commands.rig_batch`.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-FORMATS = ("glb", "obj", "bvh", "npz", "rig", "png", "json", "fbx")
-#: What ``--format`` defaults to: everything but FBX, which needs the optional ``fbx`` extra.
-DEFAULT_FORMATS = tuple(f for f in FORMATS if f != "fbx")
-FILENAMES = {"glb": "rigged.glb", "obj": "unposed.obj", "bvh": "skeleton.bvh", "npz": "weights.npz",
-             "rig": "rig.txt", "png": "preview.png", "json": "report.json", "fbx": "rigged.fbx"}
+from autorig.commands.rig_folder import DEFAULT_FORMATS, FORMATS, rig_to_folder
+from autorig.errors import UsageError, one_line
 
 
 def _epilog() -> str:
@@ -106,15 +103,10 @@ def parse_formats(s: str) -> list[str]:
     return list(dict.fromkeys(fm))
 
 
-class UsageError(Exception):
-    exit_code = 2
-
-
 def run(args) -> int:
-    from autorig.errors import AutorigError, InputError
-    from autorig.pipeline import MeshInputError
-
     from autorig.commands.rig_batch import is_batch
+    from autorig.errors import AutorigError
+    from autorig.pipeline import MeshInputError
 
     inputs = list(args.input) if isinstance(args.input, (list, tuple)) else [args.input]
     try:
@@ -146,10 +138,10 @@ def run(args) -> int:
         print(f"autorig rig: error: {e}", file=sys.stderr)
         return 2
     except MeshInputError as e:
-        print(f"autorig: error: {_one_line(e)}", file=sys.stderr)
+        print(f"autorig: error: {one_line(e)}", file=sys.stderr)
         return e.exit_code
     except (AutorigError, OSError, ValueError) as e:
-        print(f"autorig: error: {_one_line(e)}", file=sys.stderr)
+        print(f"autorig: error: {one_line(e)}", file=sys.stderr)
         return 1
     for w in result.warnings:
         print(f"autorig: warning: {w}", file=sys.stderr)
@@ -194,10 +186,6 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
     return 1 if count["failed"] else 0
 
 
-def _one_line(e: BaseException) -> str:
-    return " ".join((str(e).strip() or type(e).__name__).split())
-
-
 def summary(result, written: list[str], outdir: Path) -> str:
     lines = [f"rigged {result.source}: {result.stats.vertices} vertices, {result.stats.faces} faces"
              + (f" (networks on {result.stats.working_vertices})" if result.stats.working_vertices
@@ -207,191 +195,3 @@ def summary(result, written: list[str], outdir: Path) -> str:
     stages = [k for k in t if k not in ("total",)]
     lines.append("time: " + ", ".join(f"{k} {t[k]:.2f}s" for k in stages) + f"; total {t.get('total', 0):.2f}s")
     return "\n".join(lines)
-
-
-# ----------------------------------------------------------------------------------
-# Writing
-# ----------------------------------------------------------------------------------
-
-
-def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, device="cpu", max_vertices=8000,
-                  weights=None, resolution=None, pipeline=None, title: str | None = None,
-                  extra_files: dict | None = None, threads: int | None = None):
-    """Run the pipeline and write the chosen outputs atomically into ``outdir``.
-
-    ``extra_files`` maps more file names to ``writer(path)`` callables written in the
-    same atomic step. Returns ``(RigResult, written file names, report dict)``.
-    Nothing is created at ``outdir`` unless everything succeeds.
-    """
-    from autorig.pipeline import Pipeline, atomic_output_dir
-
-    outdir = Path(outdir)
-    # Refuse an unusable output location before spending time on the networks.
-    _check_outdir(outdir)
-    if "fbx" in formats:
-        from autorig.io.fbx_export import require_bpy
-
-        require_bpy()  # fails at once, with the extra to install, before anything runs
-    pipe = pipeline or Pipeline(weights=weights, device=device, max_vertices=max_vertices, resolution=resolution,
-                                threads=threads)
-    result = pipe.run(input_path, up_axis=up_axis)
-    with atomic_output_dir(outdir) as tmp:
-        written, export_t = write_outputs(result, tmp, formats, title=title)
-        for name, writer in (extra_files or {}).items():
-            writer(tmp / name)
-            written.append(name)
-        report = build_report(result, written, export_t, pipe)
-        if "json" in formats:
-            (tmp / FILENAMES["json"]).write_text(json.dumps(report, indent=2))
-            if FILENAMES["json"] not in written:
-                written.append(FILENAMES["json"])
-    return result, written, report
-
-
-def _check_outdir(outdir: Path) -> None:
-    from autorig.errors import InputError
-    from autorig.pipeline import _OUR_MARKERS
-
-    if outdir.exists():
-        if not outdir.is_dir():
-            raise InputError(f"{outdir} exists and is not a folder")
-        if any(outdir.iterdir()) and not any((outdir / m).exists() for m in _OUR_MARKERS):
-            raise InputError(f"{outdir} exists and is not an autorig output folder; choose another -o")
-
-
-def write_outputs(result, folder: Path, formats=DEFAULT_FORMATS, title: str | None = None) -> tuple[list[str], dict]:
-    """Write every requested output except report.json into ``folder``; returns names and seconds per file."""
-    written: list[str] = []
-    times: dict[str, float] = {}
-    writers = {"glb": write_glb, "obj": write_obj, "bvh": write_skeleton_bvh, "npz": write_weights_npz,
-               "rig": write_rig_txt, "png": lambda r, p: write_preview(r, p, title=title), "fbx": write_fbx}
-    for f in formats:
-        if f == "json":
-            continue
-        t0 = time.perf_counter()
-        writers[f](result, folder / FILENAMES[f])
-        times[FILENAMES[f]] = time.perf_counter() - t0
-        written.append(FILENAMES[f])
-    return written, times
-
-
-def input_pose_animation(result) -> dict:
-    """The ``input_pose`` clip: one keyframe of local rotations and the root translation."""
-    return {"name": "input_pose", "times": np.array([0.0]), "local_rot": result.local_rot[None],
-            "root_pos": result.posed_joints[None, 0]}
-
-
-def write_glb(result, path: Path) -> None:
-    from autorig.io.gltf import write_rigged_glb
-    from autorig.io.materials import look_normals
-
-    # The input's primitives, UVs, colours, materials and textures (result.look) are kept.
-    write_rigged_glb(path, result.unposed_verts, result.faces, result.weights, result.bind_joints,
-                     animations=[input_pose_animation(result)], look=getattr(result, "look", None),
-                     normals=look_normals(result))
-
-
-def write_fbx(result, path: Path) -> None:
-    from autorig.io.fbx_export import write_rigged_fbx
-
-    write_rigged_fbx(path, result)
-
-
-def write_obj(result, path: Path) -> None:
-    look = getattr(result, "look", None)
-    if look is not None and not look.is_plain:
-        from autorig.io.exchange import write_obj_with_look
-
-        # With an .mtl and the textures beside it.
-        write_obj_with_look(path, result.unposed_verts, result.faces, look,
-                            "autorig unposed T-pose mesh (file units, Y up)")
-        return
-    write_obj_arrays(path, result.unposed_verts, result.faces, "autorig unposed T-pose mesh (file units, Y up)")
-
-
-def write_obj_arrays(path: Path, verts, faces, comment: str = "") -> None:
-    """Plain OBJ: ``v`` lines and 1-based ``f`` lines (full precision, no materials)."""
-    v = np.asarray(verts, dtype=np.float64)
-    f = np.asarray(faces, dtype=np.int64) + 1
-    with open(path, "w") as fh:
-        if comment:
-            fh.write(f"# {comment}\n")
-        np.savetxt(fh, v, fmt="v %.9g %.9g %.9g")
-        np.savetxt(fh, f, fmt="f %d %d %d")
-
-
-def write_skeleton_bvh(result, path: Path) -> None:
-    """Offsets from the bind skeleton; one frame, the input pose."""
-    from autorig.io.bvh import write_bvh_22
-
-    write_bvh_22(path, result.bind_joints, result.local_rot[None], result.posed_joints[None, 0], fps=30.0)
-
-
-def write_weights_npz(result, path: Path) -> None:
-    from autorig.skeleton import JOINT_NAMES, PARENTS
-
-    with open(path, "wb") as fh:
-        np.savez(fh, weights=result.weights.astype(np.float32), joint_names=np.array(JOINT_NAMES),
-                 parents=np.asarray(PARENTS, dtype=np.int64), bind_joints=result.bind_joints,
-                 posed_joints=result.posed_joints, global_rotations=result.global_rot,
-                 local_rotations=result.local_rot, faces=result.faces.astype(np.int64))
-
-
-def write_rig_txt(result, path: Path) -> None:
-    from autorig.io.exchange import write_rignet_rig
-
-    write_rignet_rig(path, result.bind_joints, result.weights)
-
-
-def write_preview(result, path: Path, title: str | None = None) -> None:
-    from autorig.render import render_rig_preview
-
-    render_rig_preview(path, result.input_verts, result.faces, result.posed_joints, result.unposed_verts,
-                       result.bind_joints, result.weights, title=title or Path(result.source).name)
-
-
-def build_report(result, written: list[str], export_times: dict, pipe=None) -> dict:
-    import platform
-    from dataclasses import asdict
-
-    import autorig
-    from autorig.skeleton import JOINT_NAMES
-
-    t = dict(result.timings)
-    return {
-        "autorig_version": getattr(autorig, "__version__", None) or _version(),
-        "input": str(result.source),
-        "mesh": asdict(result.stats),
-        "output_frame": "file units, Y up (x_out = up_axis_rotation @ x_file)",
-        "up_axis_rotation": np.asarray(result.normalization.rotation).tolist(),
-        "normalization": result.normalization.to_dict(),
-        "bind_height": result.height,
-        "weights": result.weights_source,
-        "device": getattr(pipe, "device", None),
-        "grid_resolution": getattr(pipe, "resolution", None) if pipe is not None and pipe._models else None,
-        "timings_s": {k: round(float(v), 4) for k, v in t.items()},
-        "export_timings_s": {k: round(float(v), 4) for k, v in export_times.items()},
-        "warnings": list(result.warnings),
-        "look": _look_summary(result),
-        "joints": {n: {"posed": [round(float(x), 6) for x in result.posed_joints[i]],
-                       "bind": [round(float(x), 6) for x in result.bind_joints[i]],
-                       "confidence": (None if result.confidence is None else round(float(result.confidence[i]), 4))}
-                   for i, n in enumerate(JOINT_NAMES)},
-        "outputs": list(written) + (["report.json"] if "report.json" not in written else []),
-        "machine": {"python": platform.python_version(), "platform": platform.platform()},
-    }
-
-
-def _look_summary(result) -> dict:
-    from autorig.io.materials import look_summary
-
-    return look_summary(getattr(result, "look", None))
-
-
-def _version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("autorig")
-    except Exception:  # noqa: BLE001 - metadata absent in a source checkout
-        return "unknown"

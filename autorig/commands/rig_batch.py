@@ -181,8 +181,8 @@ def _exit_on_term(signum, frame) -> None:
 
 def rig_one(task: Task) -> Row:
     """Rig one input with this worker's pipeline; every failure becomes a row, never an exception."""
-    from autorig.commands.rig import _one_line, rig_to_folder
-    from autorig.errors import AutorigError
+    from autorig.commands.rig_folder import rig_to_folder
+    from autorig.errors import AutorigError, one_line
 
     t0 = time.perf_counter()
     o = _WORKER["options"]
@@ -192,10 +192,10 @@ def rig_one(task: Task) -> Row:
         result, _, _ = rig_to_folder(task.input, task.output, formats=o["formats"], up_axis=o["up_axis"],
                                      pipeline=_WORKER["pipeline"], title=o.get("title"))
     except (AutorigError, OSError, ValueError) as e:
-        return Row(task.input, task.output, "failed", seconds=time.perf_counter() - t0, error=_one_line(e))
+        return Row(task.input, task.output, "failed", seconds=time.perf_counter() - t0, error=one_line(e))
     except Exception as e:  # noqa: BLE001 - a bug on one input must not end the batch
         return Row(task.input, task.output, "failed", seconds=time.perf_counter() - t0,
-                   error=f"internal error: {type(e).__name__}: {_one_line(e)}")
+                   error=f"internal error: {type(e).__name__}: {one_line(e)}")
     return Row(task.input, task.output, "ok", int(result.stats.vertices), time.perf_counter() - t0,
                " | ".join(result.warnings))
 

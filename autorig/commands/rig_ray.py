@@ -46,7 +46,7 @@ def add_ray_options(p: argparse.ArgumentParser) -> None:
 
 def check_ray_options(args) -> None:
     """Usage errors of the ``--ray`` options (before anything is read); needs the extra."""
-    from autorig.commands.rig import UsageError
+    from autorig.errors import UsageError
     from autorig.ray_pool import require_ray
 
     address = getattr(args, "ray", None)

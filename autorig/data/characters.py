@@ -674,10 +674,11 @@ def load_rigged_character(path: str | Path, char_id: str | None = None, licence:
     in ``Character.placed`` and listed in ``meta["placed_joints"]`` with their rules in
     ``meta["placement_rules"]``; a joint no rule can place raises ``ValueError`` when
     ``require_all`` (training needs all 22), with the list in the message. Unskinned
-    meshes follow :data:`autorig.io.character.UNSKINNED_RULE`; ``meta`` records the rule
+    meshes follow :data:`autorig.io.character_model.UNSKINNED_RULE`; ``meta`` records the rule
     and which meshes were kept rigid or dropped.
     """
-    from autorig.io.character import UNSKINNED_RULE, load_rigged
+    from autorig.io.character import load_rigged
+    from autorig.io.character_model import UNSKINNED_RULE
 
     path = Path(path)
     rc = load_rigged(path, anim=False)

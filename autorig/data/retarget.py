@@ -834,7 +834,7 @@ def retarget_clip22(
 ) -> RetargetedMotion:
     """Retarget a clip on one 22-joint bind skeleton (a rigged character's) onto another.
 
-    For :class:`autorig.io.character.Character22` clips: ``retarget_clip22(c22.rest_joints,
+    For :class:`autorig.io.character_model.Character22` clips: ``retarget_clip22(c22.rest_joints,
     clip.local_rot, clip.root_pos, target)``. The source may be in its file's axes (Z up,
     any facing: read off its rest pose like a BVH's, or forced with ``axes``/``up_axis``)
     and may lack joints (NaN rest positions, e.g. toes of a rig without them): those are

@@ -18,6 +18,7 @@ import numpy as np
 
 from autorig.errors import InputError
 from autorig.io.atomic import atomic_write_bytes
+from autorig.io.glb_attributes import top4_influences, vertex_normals
 from autorig.io.gltf_doc import GltfDocument
 
 # glTF enums
@@ -88,40 +89,6 @@ class _Builder:
             acc["max"] = [conv(v) for v in flat.max(axis=0)]
         self.accessors.append(acc)
         return len(self.accessors) - 1
-
-
-def _top4(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(V, 4) joint indices and float32 weights summing to 1 (to float32 rounding)."""
-    W = np.clip(np.asarray(weights, dtype=np.float64), 0.0, None)
-    V, J = W.shape
-    idx = np.argsort(-W, axis=1, kind="stable")[:, :4]
-    w = np.take_along_axis(W, idx, axis=1)
-    s = w.sum(axis=1, keepdims=True)
-    if (s <= 0).any():
-        raise InputError(f"{int((s <= 0).sum())} vertices have no skin weight")
-    w = w / s
-    w32 = w.astype(np.float32)
-    # Unused slots point at joint 0 with weight 0 (what the validator expects).
-    idx = np.where(w32 > 0, idx, 0)
-    # Make every row sum to 1 in float32, putting the rounding residue on the largest weight.
-    resid = (1.0 - w32.astype(np.float64).sum(axis=1)).astype(np.float32)
-    w32[:, 0] += resid
-    return idx.astype(np.uint8 if J <= 256 else np.uint16), w32
-
-
-def _vertex_normals(verts: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    v = np.asarray(verts, dtype=np.float64)
-    tri = v[faces]
-    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    n = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(n, faces[:, k], fn)
-    ln = np.linalg.norm(n, axis=1)
-    ok = ln > 1e-20
-    n[ok] /= ln[ok, None]
-    n[~ok] = [0.0, 1.0, 0.0]  # isolated or degenerate vertices still need a unit normal
-    n32 = n.astype(np.float32)
-    return n32 / np.linalg.norm(n32, axis=1, keepdims=True)
 
 
 def _continuous_quats(R: np.ndarray) -> np.ndarray:
@@ -198,8 +165,8 @@ def write_rigged_glb(
         meshes, look_doc = add_look(b, look, verts, weights, normals, mesh_name)
     else:
         pos = b.add(verts.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER, minmax=True)
-        nrm = b.add(_vertex_normals(verts, faces), _FLOAT, "VEC3", _ARRAY_BUFFER)
-        jidx, jw = _top4(weights)
+        nrm = b.add(vertex_normals(verts, faces), _FLOAT, "VEC3", _ARRAY_BUFFER)
+        jidx, jw = top4_influences(weights)
         jo = b.add(jidx, _UBYTE if jidx.dtype == np.uint8 else _USHORT, "VEC4", _ARRAY_BUFFER)
         wo = b.add(jw, _FLOAT, "VEC4", _ARRAY_BUFFER)
         ind = b.add(faces.reshape(-1).astype(np.uint32), _UINT, "SCALAR", _ELEMENT_ARRAY_BUFFER, minmax=True)
@@ -394,7 +361,7 @@ def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def read_rigged_gltf(path: str | Path, anim: bool = True):
-    """Read a skinned GLB/glTF into a :class:`autorig.io.character.RiggedCharacter`.
+    """Read a skinned GLB/glTF into a :class:`autorig.io.character_model.RiggedCharacter`.
 
     Frames: every vertex and bind matrix is put in the glTF world of the bind pose.
     A skinned mesh's vertices and its skin's ``IBM_j^-1`` live in the skin's bind space,
@@ -408,7 +375,7 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
     under a joint with no skin weight (hand slots, prop sockets) or under no joint is
     dropped. Both lists are recorded on the character.
     """
-    from autorig.io.character import RiggedCharacter, _clip_from_world, _normalise_rows, _world_chain, body_joints
+    from autorig.io.character_model import RiggedCharacter, body_joints, clip_from_world, normalise_rows, world_chain
 
     path = Path(path)
     d = _Doc(path)
@@ -461,7 +428,7 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
         return k
 
     parents = np.array([joint_ancestor(n) for n in joint_nodes], dtype=np.int64)
-    rest_world = _world_chain(local_mats(rest_t, rest_q, rest_s), parent)
+    rest_world = world_chain(local_mats(rest_t, rest_q, rest_s), parent)
     mesh_nodes = [i for i, n in enumerate(nodes) if "mesh" in n]
     frames: list[np.ndarray] = []
     bind = np.full((S, 4, 4), np.nan)
@@ -499,7 +466,7 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
                 for c in range(ji.shape[1]):
                     np.add.at(W, (np.arange(len(v)), cols[ji[:, c]]), wv[:, c])
                 k += 1
-            W, zero = _normalise_rows(W)
+            W, zero = normalise_rows(W)
             if zero.any():
                 a = joint_ancestor(ni)
                 W[zero, a if a >= 0 else 0] = 1.0
@@ -576,6 +543,6 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
                 node, pth = c["target"]["node"], c["target"]["path"]
                 v = _sample(tin, vals, smp.get("interpolation", "LINEAR"), t, pth)
                 {"translation": T_, "rotation": Q_, "scale": S_}[pth][:, node] = v
-            world = _world_chain(local_mats(T_, Q_, S_), parent)[:, joint_nodes]
-            ch.clips.append(_clip_from_world(str(a.get("name", f"clip{ai}")), fps, world, bind, parents))
+            world = world_chain(local_mats(T_, Q_, S_), parent)[:, joint_nodes]
+            ch.clips.append(clip_from_world(str(a.get("name", f"clip{ai}")), fps, world, bind, parents))
     return ch

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from autorig.io.glb_attributes import top4_influences, vertex_normals
 from autorig.io.materials import Look, gltf_image, smooth_normals
 
 _FLOAT, _UBYTE, _USHORT, _UINT = 5126, 5121, 5123, 5125
@@ -48,8 +49,6 @@ def add_look(b, look: Look, verts: np.ndarray, weights: np.ndarray, normals: lis
         (glTF meshes, dict of top-level ``materials``, ``textures``, ``images``,
         ``samplers``, ``extensionsUsed``).
     """
-    from autorig.io.gltf import _top4, _vertex_normals
-
     look.check(len(verts))
     if normals is None:
         allv = smooth_normals(verts, np.concatenate([p.verts_index[p.faces] for p in look.primitives]))
@@ -64,7 +63,7 @@ def add_look(b, look: Look, verts: np.ndarray, weights: np.ndarray, normals: lis
         bad = ~(np.linalg.norm(n, axis=1) > 1e-6) | ~np.isfinite(n).all(axis=1)
         if bad.any():
             n = n.copy()
-            n[bad] = _vertex_normals(v, p.faces)[bad]
+            n[bad] = vertex_normals(v, p.faces)[bad]
         n32 = n.astype(np.float32)
         n32 /= np.linalg.norm(n32, axis=1, keepdims=True)
         attrs = {"POSITION": b.add(v.astype(np.float32), _FLOAT, "VEC3", _ARRAY_BUFFER, minmax=True),
@@ -74,7 +73,7 @@ def add_look(b, look: Look, verts: np.ndarray, weights: np.ndarray, normals: lis
         if p.colors is not None:
             attrs["COLOR_0"] = b.add(np.clip(np.asarray(p.colors, dtype=np.float32), 0, 1), _FLOAT, "VEC4",
                                      _ARRAY_BUFFER)
-        jidx, jw = _top4(np.asarray(weights)[p.verts_index])
+        jidx, jw = top4_influences(np.asarray(weights)[p.verts_index])
         attrs["JOINTS_0"] = b.add(jidx, _UBYTE if jidx.dtype == np.uint8 else _USHORT, "VEC4", _ARRAY_BUFFER)
         attrs["WEIGHTS_0"] = b.add(jw, _FLOAT, "VEC4", _ARRAY_BUFFER)
         ind = b.add(np.asarray(p.faces).reshape(-1).astype(np.uint32), _UINT, "SCALAR", _ELEMENT_ARRAY_BUFFER,
