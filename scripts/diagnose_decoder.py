@@ -111,7 +111,7 @@ def main(argv=None) -> int:
 
     from autorig.errors import AutorigError
     from autorig.models import load_model
-    from autorig.models.facingnet import facing_target
+    from autorig.models.jointnet import facing_target
     from autorig.models.joint_decode import decode_joints, decode_params, heatmap_peaks
     from autorig.models.jointnet import heatmap_spec, occupancy_mask, tta_logits
     from autorig.skeleton import FLIP_PERMUTATION

@@ -27,7 +27,8 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
-from autorig.models.facingnet import build_facingnet, facing_agreement, facing_loss, facing_target, predict_facing  # noqa: E402
+from autorig.models.facingnet import build_facingnet, facing_agreement, facing_loss, predict_facing  # noqa: E402
+from autorig.models.jointnet import facing_target  # noqa: E402
 from autorig.skeleton import JOINT_INDEX  # noqa: E402
 from autorig.train import common  # noqa: E402
 from autorig.train.datasets import JointNetDataset, collate_dense, list_shards  # noqa: E402

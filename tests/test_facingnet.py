@@ -6,9 +6,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from autorig.models.facingnet import (FacingNet, _turn_vec, facing_agreement, facing_loss, facing_target,
-                                      predict_facing)
-from autorig.models.jointnet import _turn
+from autorig.models.facingnet import FacingNet, _turn_vec, facing_agreement, facing_loss, predict_facing
+from autorig.models.jointnet import _turn, facing_target
 from autorig.skeleton import FLIP_PERMUTATION
 from test_joint_decode import HS, ORIGIN, R, VS, err_voxels, figure, heatmaps, params
 

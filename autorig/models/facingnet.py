@@ -11,7 +11,8 @@ convolutional net with a fully connected head, which sees the whole grid at once
 trained for it alone: one unit vector per mesh, in the grid's frame.
 
 The target is the forward direction of the ground-truth skeleton
-(:func:`facing_target`): perpendicular to the torso axis (Hips -> Neck), pointing to
+(:func:`autorig.models.jointnet.facing_target`, beside JointNet's canonical read, which
+turns grids to face it): perpendicular to the torso axis (Hips -> Neck), pointing to
 where the character looks, i.e. ``cross(left, up)`` with ``left`` the mean of the
 hip and shoulder left-minus-right vectors. The loss is ``1 - cos`` to it.
 
@@ -27,30 +28,12 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from autorig.skeleton import JOINT_INDEX
+from autorig.models.jointnet import sdf_to_input, tta_views
 
 PROFILES: dict[str, dict] = {
     "cpu": dict(width=8, hidden=128, resolution=64, clip_voxels=8.0),
     "paper": dict(width=16, hidden=256, resolution=64, clip_voxels=8.0),
 }
-
-_HIPS, _NECK = JOINT_INDEX["Hips"], JOINT_INDEX["Neck"]
-_LR = ((JOINT_INDEX["LeftUpLeg"], JOINT_INDEX["RightUpLeg"]), (JOINT_INDEX["LeftArm"], JOINT_INDEX["RightArm"]))
-
-
-def facing_target(joints: torch.Tensor) -> torch.Tensor:
-    """Forward direction of skeletons: unit, perpendicular to the torso axis.
-
-    Args:
-        joints: (B, 22, 3) posed joints (any frame; the answer is in the same frame).
-    Returns:
-        (B, 3) unit vectors ``cross(left, up)``.
-    """
-    up = F.normalize(joints[:, _NECK] - joints[:, _HIPS], dim=-1, eps=1e-9)
-    left = sum(joints[:, a] - joints[:, b] for a, b in _LR)
-    left = left - (left * up).sum(-1, keepdim=True) * up
-    return F.normalize(torch.cross(left, up, dim=-1), dim=-1, eps=1e-9)
-
 
 def facing_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Mean ``1 - cos`` between (B, 3) predictions and (B, 3) unit targets."""
@@ -114,8 +97,6 @@ def predict_facing(model: FacingNet, x: torch.Tensor, tta: bool = True) -> torch
     Returns:
         (B, 3) float32: unit vectors without ``tta``, their mean over the views with it.
     """
-    from autorig.models.jointnet import tta_views
-
     if not tta:
         return F.normalize(model(x).float(), dim=-1, eps=1e-9)
     B = x.shape[0]
@@ -143,8 +124,6 @@ def facing_from_sdf(model: FacingNet, sdf: torch.Tensor, voxel_size, tta: bool =
     Raises:
         ValueError when R is not the resolution the net was trained at.
     """
-    from autorig.models.jointnet import sdf_to_input
-
     hp = model.hparams
     if int(hp["resolution"]) != int(sdf.shape[-1]):
         raise ValueError(f"the SDF grid is {sdf.shape[-1]}^3 but this FacingNet was trained at {hp['resolution']}^3")

@@ -28,7 +28,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from autorig.skeleton import FLIP_PERMUTATION, NUM_JOINTS
+from autorig.skeleton import FLIP_PERMUTATION, JOINT_INDEX, NUM_JOINTS
 
 PROFILES: dict[str, dict] = {
     # 88^3 in, 44^3 heatmaps, 24 base channels, 2 stacks (Kim et al. 2021); sigma 4.5 voxels at 88.
@@ -468,16 +468,33 @@ def facing_quarter_turns(facing) -> np.ndarray:
     return np.argmax(np.stack([f[..., 2], -f[..., 0], -f[..., 2], f[..., 0]], axis=-1), axis=-1).astype(np.int64)
 
 
+_HIPS, _NECK = JOINT_INDEX["Hips"], JOINT_INDEX["Neck"]
+_LR = ((JOINT_INDEX["LeftUpLeg"], JOINT_INDEX["RightUpLeg"]), (JOINT_INDEX["LeftArm"], JOINT_INDEX["RightArm"]))
+
+
+def facing_target(joints: torch.Tensor) -> torch.Tensor:
+    """Forward direction of skeletons: unit, perpendicular to the torso axis (FacingNet's target,
+    and the direction :func:`facing_quarter_turns` turns grids towards).
+
+    Args:
+        joints: (B, 22, 3) posed joints (any frame; the answer is in the same frame).
+    Returns:
+        (B, 3) unit vectors ``cross(left, up)``.
+    """
+    up = F.normalize(joints[:, _NECK] - joints[:, _HIPS], dim=-1, eps=1e-9)
+    left = sum(joints[:, a] - joints[:, b] for a, b in _LR)
+    left = left - (left * up).sum(-1, keepdim=True) * up
+    return F.normalize(torch.cross(left, up, dim=-1), dim=-1, eps=1e-9)
+
+
 def facing_of_joints(joints: np.ndarray) -> np.ndarray:
-    """Forward direction of a skeleton, as :func:`autorig.models.facingnet.facing_target` defines it.
+    """Forward direction of a skeleton, as :func:`facing_target` defines it.
 
     Args:
         joints: (22, 3) or (B, 22, 3) posed joints.
     Returns:
         (3,) or (B, 3) unit vectors.
     """
-    from autorig.models.facingnet import facing_target
-
     j = np.asarray(joints, dtype=np.float64)
     out = facing_target(torch.as_tensor(j.reshape(-1, *j.shape[-2:]))).numpy()
     return out.reshape(j.shape[:-2] + (3,))
