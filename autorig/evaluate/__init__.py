@@ -7,5 +7,5 @@
 * :mod:`.table` -- the Markdown tables (the paper's rows beside ours);
 * :mod:`.plots` -- per-joint error bars and the worst cases (matplotlib, lazily).
 
-``scripts/evaluate.py`` is the command line; ``autorig/evaluate/README.md`` the protocol.
+``scripts/evaluate.py`` is the command line; ``docs/evaluation.md`` the protocol.
 """
