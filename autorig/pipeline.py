@@ -100,6 +100,7 @@ EXIT_CODES: dict[int, str] = {
     6: "NaN or infinite vertex coordinates",
     7: "point cloud: vertices but no faces",
     8: "mesh too thin to voxelise (encloses no volume)",
+    9: "bad --joints file: unknown name, NaN, a joint given twice, or far outside the mesh",
 }
 
 #: Extensions the mesh loader reads.
@@ -176,10 +177,16 @@ class SDFStage:
 
 @dataclass
 class Joints:
-    """Stage 3: predicted posed joints (22, 3), network frame; ``confidence`` (22,) peak probability."""
+    """Stage 3: predicted posed joints (22, 3), network frame; ``confidence`` (22,) peak probability.
+
+    ``given``: (22,) bool, the joints fixed by hand (``--joints``; kept exactly), or None;
+    ``automatic``: (22, 3) the joints JointNet decoded before the given ones were applied, or None.
+    """
 
     positions: np.ndarray
     confidence: np.ndarray
+    given: np.ndarray | None = None
+    automatic: np.ndarray | None = None
 
 
 @dataclass
@@ -274,6 +281,10 @@ class RigResult:
     #: the input's primitives, UVs, colours and materials over these vertices
     #: (:class:`autorig.io.materials.Look`, carried unchanged from the loader), or None
     look: object = None
+    #: the joints given by hand (``--joints``), in skeleton order; () for an automatic rig
+    given_joints: tuple[str, ...] = ()
+    #: (22, 3) output frame: the automatic rig's posed joints, when known and joints were given
+    automatic_joints: np.ndarray | None = None
 
     @property
     def local_rot(self) -> np.ndarray:
@@ -589,13 +600,36 @@ class Pipeline:
                                f"resolution {self.resolution}); autorig needs a body with volume")
         return SDFStage(sdf, inside)
 
-    def joints(self, sdf: SDFStage, pool=None) -> Joints:
-        """Stage 3: JointNet (``pool``: an executor for the mirrored test-time views, see ``overlap``)."""
+    def joints(self, sdf: SDFStage, pool=None, given: np.ndarray | None = None) -> Joints:
+        """Stage 3: JointNet (``pool``: an executor for the mirrored test-time views, see ``overlap``).
+
+        ``given``: (22, 3) network-frame joints fixed by hand, NaN rows for the others
+        (:meth:`given_joints`): kept exactly, the others decoded around them."""
+        if given is not None:
+            return self.given_joints(sdf, given, pool)
         if pool is not None and isinstance(self.models, Models):
             pos, conf = self.models.predict_joints(sdf.sdf, pool=pool)
         else:
             pos, conf = self.models.predict_joints(sdf.sdf)
         return Joints(np.asarray(pos, dtype=np.float64), np.asarray(conf, dtype=np.float64))
+
+    def given_joints(self, sdf: SDFStage, given: np.ndarray, pool=None) -> Joints:
+        """Stage 3 with joints given by hand: all 22 given skip JointNet; some given run it and
+        decode the rest consistently with them (:mod:`autorig.models.given_decode`)."""
+        from autorig.models.given_decode import given_mask
+
+        given = np.asarray(given, dtype=np.float64).reshape(-1, 3)
+        fixed = given_mask(given)
+        if fixed.all():
+            return Joints(given.copy(), np.ones(len(given)), given=fixed)
+        if isinstance(self.models, Models):
+            pos, conf, auto = self.models.predict_joints_given(sdf.sdf, given, pool=pool)
+        else:  # a stand-in without heatmaps: its joints, the given ones put in place
+            auto, conf = self.models.predict_joints(sdf.sdf)
+            auto = np.asarray(auto, dtype=np.float64)
+            pos = np.where(fixed[:, None], given, auto)
+        conf = np.where(fixed, 1.0, np.asarray(conf, dtype=np.float64))
+        return Joints(np.asarray(pos, dtype=np.float64), conf, given=fixed, automatic=np.asarray(auto))
 
     def rotations(self, prep: PreparedMesh, sdf: SDFStage, joints: Joints) -> Rotations:
         """Stage 4: RotNet."""
@@ -689,6 +723,9 @@ class Pipeline:
             weights_source=str(getattr(self.models, "source", "")),
             confidence=joints.confidence,
             look=prep.look,
+            given_joints=tuple(JOINT_NAMES[j] for j in np.flatnonzero(joints.given)) if joints.given is not None
+            else (),
+            automatic_joints=None if joints.automatic is None else out(joints.automatic),
         )
 
     def _helper(self):
@@ -701,11 +738,20 @@ class Pipeline:
 
     # ------------------------------------------------------------------ all of it
 
-    def run(self, mesh_or_path, up_axis: str | None = None) -> RigResult:
-        """Rig one mesh (a path, an :class:`autorig.io.mesh.Mesh`, a trimesh, or ``(verts, faces)``)."""
+    def run(self, mesh_or_path, up_axis: str | None = None, given_joints=None) -> RigResult:
+        """Rig one mesh (a path, an :class:`autorig.io.mesh.Mesh`, a trimesh, or ``(verts, faces)``).
+
+        ``given_joints``: :class:`autorig.io.joints_file.GivenJoints` (input file coordinates)
+        to keep exactly; refused with a ``JointsFileError`` when far outside the mesh."""
         t: dict[str, float] = {}
         with _timed(t, "load"):
             prep = self.load(mesh_or_path, up_axis, timings=t)
+        given = None
+        if given_joints is not None:
+            from autorig.io.joints_file import check_inside
+
+            check_inside(given_joints, prep.file_verts)
+            given = prep.normalization.apply(given_joints.array())
         if "decimate" in t:  # reported on its own, not twice
             t["load"] -= t["decimate"]
         warnings = _mesh_warnings(prep.stats, self.max_vertices)
@@ -737,7 +783,9 @@ class Pipeline:
             # stage for ~0.02 s more JointNet on the 8K reference).
             readout = pool.submit(volume_readout, prep.work_verts, sdf.sdf)
         with _timed(t, "jointnet"):
-            joints = self.joints(sdf, pool=pool)
+            joints = self.joints(sdf, pool=pool, given=given)
+        if given_joints is not None and joints.automatic is None and given_joints.automatic is not None:
+            joints.automatic = prep.normalization.apply(given_joints.automatic)
         with _timed(t, "rotnet"):
             rots = self.rotations(prep, sdf, joints)
         with _timed(t, "bind"):
@@ -1040,6 +1088,20 @@ class Models:
         """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,).
 
         ``pool``: an executor that runs the mirrored half of the test-time views (same result)."""
+        pos, conf, _ = self._joints_and_heatmaps(sdf, pool)
+        return pos, conf
+
+    def predict_joints_given(self, sdf, given: np.ndarray, pool=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`predict_joints` with joints fixed by hand: ``given`` (22, 3) in the SDF's
+        frame, NaN rows for the others. Returns (joints, confidence, the automatic joints)."""
+        from autorig.models.given_decode import decode_with_given
+
+        auto, conf, (logits, vals, origin, vs, R, dec) = self._joints_and_heatmaps(sdf, pool)
+        pos = decode_with_given(logits, vals, origin, vs, R, dec, auto, given)
+        return pos, conf, auto
+
+    def _joints_and_heatmaps(self, sdf, pool=None):
+        """(joints (22, 3), confidence (22,), (logits, SDF tensor, origin, voxel size, R, decode config))."""
         import torch
 
         from autorig.models.joint_decode import decode_joints
@@ -1069,9 +1131,9 @@ class Models:
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
             if facing is None and (dec.get("w_facenet") or dec.get("w_side")):
                 facing = self.predict_facing(vals, vs)
-        pos = decode_joints(logits, vals, np.asarray(sdf.spec.origin, dtype=np.float64)[None], np.array([vs]), R,
-                            dec, facing=facing)[0]
-        return pos, conf.cpu().numpy()
+        origin = np.asarray(sdf.spec.origin, dtype=np.float64)
+        pos = decode_joints(logits, vals, origin[None], np.array([vs]), R, dec, facing=facing)[0]
+        return pos, conf.cpu().numpy(), (logits, vals, origin, vs, R, dec)
 
     def predict_facing(self, vals, vs: float):
         """(1, R, R, R) SDF tensor -> (1, 3) FacingNet forward direction, or None without a FacingNet."""

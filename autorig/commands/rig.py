@@ -89,6 +89,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     add_ray_options(p)
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
     p.add_argument("--title", default=None, help="title of preview.png (default: the input file name)")
+    p.add_argument("--joints", default=None, metavar="JSON",
+                   help="joints fixed by hand, kept exactly (the others are decoded around them): "
+                        "{\"LeftLeg\": [x, y, z], ...} in the input's coordinates, Mixamo's markers (chin, "
+                        "left_wrist, right_wrist, left_elbow, right_elbow, left_knee, right_knee, groin), or an "
+                        "earlier output's report.json (one input only)")
     p.add_argument("--format", default=",".join(DEFAULT_FORMATS),
                    help=f"comma-separated outputs to write, from {','.join(FORMATS)} (default: all but fbx; "
                         "fbx needs pip install -e \".[fbx]\")")
@@ -107,6 +112,7 @@ def run(args) -> int:
     from autorig.commands.rig_batch import is_batch
     from autorig.errors import AutorigError
     from autorig.pipeline import MeshInputError
+    from autorig.io.joints_file import JointsFileError, read_joints_file
 
     inputs = list(args.input) if isinstance(args.input, (list, tuple)) else [args.input]
     try:
@@ -128,15 +134,23 @@ def run(args) -> int:
             if not is_batch(inputs):
                 print("autorig: note: one input is rigged in this process; --ray is for batches (several inputs "
                       "or a folder)", file=sys.stderr)
+        given = None
+        if getattr(args, "joints", None):
+            if is_batch(inputs):
+                raise UsageError("--joints fixes the joints of one character: give one input")
+            given = read_joints_file(args.joints)  # refused before anything is loaded
         if is_batch(inputs):
             return _run_batch(args, inputs, formats)
         result, written, report = rig_to_folder(inputs[0], args.output, formats=formats, up_axis=args.up_axis,
                                                 device=args.device, max_vertices=args.max_vertices,
                                                 weights=args.weights, resolution=args.resolution,
-                                                threads=thread_count(args), title=args.title)
+                                                threads=thread_count(args), title=args.title, given_joints=given)
     except UsageError as e:
         print(f"autorig rig: error: {e}", file=sys.stderr)
         return 2
+    except JointsFileError as e:
+        print(f"autorig: error: {one_line(e)}", file=sys.stderr)
+        return e.exit_code
     except MeshInputError as e:
         print(f"autorig: error: {one_line(e)}", file=sys.stderr)
         return e.exit_code

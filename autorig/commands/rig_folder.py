@@ -21,11 +21,15 @@ FILENAMES = {"glb": "rigged.glb", "obj": "unposed.obj", "bvh": "skeleton.bvh", "
 
 def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, device="cpu", max_vertices=8000,
                   weights=None, resolution=None, pipeline=None, title: str | None = None,
-                  extra_files: dict | None = None, threads: int | None = None):
+                  extra_files: dict | None = None, threads: int | None = None, given_joints=None,
+                  write_dir=None):
     """Run the pipeline and write the chosen outputs atomically into ``outdir``.
 
     ``extra_files`` maps more file names to ``writer(path)`` callables written in the
-    same atomic step. Returns ``(RigResult, written file names, report dict)``.
+    same atomic step. ``given_joints``: :class:`autorig.io.joints_file.GivenJoints` kept
+    exactly. ``write_dir``: a context manager factory ``write_dir(outdir)`` yielding the
+    folder to write into (default :func:`autorig.pipeline.atomic_output_dir`).
+    Returns ``(RigResult, written file names, report dict)``.
     Nothing is created at ``outdir`` unless everything succeeds.
     """
     from autorig.pipeline import Pipeline, atomic_output_dir
@@ -39,13 +43,13 @@ def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, dev
         require_bpy()  # fails at once, with the extra to install, before anything runs
     pipe = pipeline or Pipeline(weights=weights, device=device, max_vertices=max_vertices, resolution=resolution,
                                 threads=threads)
-    result = pipe.run(input_path, up_axis=up_axis)
-    with atomic_output_dir(outdir) as tmp:
+    result = pipe.run(input_path, up_axis=up_axis, given_joints=given_joints)
+    with (write_dir or atomic_output_dir)(outdir) as tmp:
         written, export_t = write_outputs(result, tmp, formats, title=title)
         for name, writer in (extra_files or {}).items():
             writer(tmp / name)
             written.append(name)
-        report = build_report(result, written, export_t, pipe)
+        report = build_report(result, written, export_t, pipe, given_joints)
         if "json" in formats:
             (tmp / FILENAMES["json"]).write_text(json.dumps(report, indent=2))
             if FILENAMES["json"] not in written:
@@ -155,7 +159,7 @@ def write_preview(result, path: Path, title: str | None = None) -> None:
                        result.bind_joints, result.weights, title=title or Path(result.source).name)
 
 
-def build_report(result, written: list[str], export_times: dict, pipe=None) -> dict:
+def build_report(result, written: list[str], export_times: dict, pipe=None, given_joints=None) -> dict:
     import platform
     from dataclasses import asdict
 
@@ -163,9 +167,12 @@ def build_report(result, written: list[str], export_times: dict, pipe=None) -> d
     from autorig.skeleton import JOINT_NAMES
 
     t = dict(result.timings)
-    return {
+    given = set(getattr(result, "given_joints", ()) or ())
+    report = {
         "autorig_version": getattr(autorig, "__version__", None) or _version(),
         "input": str(result.source),
+        # absolute, for the viewer's re-rig (the folder may be viewed from anywhere)
+        "input_path": str(Path(result.source).resolve()) if result.source and Path(result.source).is_file() else None,
         "mesh": asdict(result.stats),
         "output_frame": "file units, Y up (x_out = up_axis_rotation @ x_file)",
         "up_axis_rotation": np.asarray(result.normalization.rotation).tolist(),
@@ -180,11 +187,22 @@ def build_report(result, written: list[str], export_times: dict, pipe=None) -> d
         "look": _look_summary(result),
         "joints": {n: {"posed": [round(float(x), 6) for x in result.posed_joints[i]],
                        "bind": [round(float(x), 6) for x in result.bind_joints[i]],
-                       "confidence": (None if result.confidence is None else round(float(result.confidence[i]), 4))}
+                       "confidence": (None if result.confidence is None else round(float(result.confidence[i]), 4)),
+                       "given": n in given}
                    for i, n in enumerate(JOINT_NAMES)},
         "outputs": list(written) + (["report.json"] if "report.json" not in written else []),
         "machine": {"python": platform.python_version(), "platform": platform.platform()},
     }
+    if given:
+        # which joints a person fixed, from what, and the automatic rig they corrected (the
+        # viewer's reset); joints in the output frame like "joints"
+        report["given_joints"] = {"names": [n for n in JOINT_NAMES if n in given],
+                                  "source": getattr(given_joints, "source", None),
+                                  "markers": dict(getattr(given_joints, "markers", None) or {})}
+        auto = getattr(result, "automatic_joints", None)
+        if auto is not None:
+            report["automatic_joints"] = {n: [round(float(x), 6) for x in auto[i]] for i, n in enumerate(JOINT_NAMES)}
+    return report
 
 
 def _look_summary(result) -> dict:
