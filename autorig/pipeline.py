@@ -515,11 +515,17 @@ class Pipeline:
             between 0.9x and 1.17x of the sequential one from run to run; it is best off
             where every core already has a rig of its own (``autorig rig --jobs`` as many
             as cores).
+        reuse_mesh: keep the last input file's loaded mesh and SDF, and reuse them while the
+            file (path, size, modification time) and the up axis are unchanged: the viewer's
+            re-rigs of one character differ in the joints only.
     """
 
     def __init__(self, weights: str | Path | None = None, device: str = "cpu", max_vertices: int = 8000,
-                 resolution: int | None = None, threads: int | None = None, overlap: bool = True):
+                 resolution: int | None = None, threads: int | None = None, overlap: bool = True,
+                 reuse_mesh: bool = False):
         self.weights = weights
+        self.reuse_mesh = bool(reuse_mesh)
+        self._mesh_memo: tuple | None = None  # (key, PreparedMesh, SDFStage or None)
         self.threads = threads
         self.overlap = bool(overlap)
         self.device = device
@@ -554,6 +560,26 @@ class Pipeline:
 
     def load(self, mesh_or_path, up_axis: str | None = None, timings: dict | None = None) -> PreparedMesh:
         """Stage 1: read (if a path), validate, normalise and decimate (timed as ``decimate``)."""
+        key = self._memo_key(mesh_or_path, up_axis)
+        if key is not None and self._mesh_memo is not None and self._mesh_memo[0] == key:
+            return self._mesh_memo[1]
+        prep = self._load(mesh_or_path, up_axis, timings)
+        if key is not None:
+            self._mesh_memo = (key, prep, None)
+        return prep
+
+    def _memo_key(self, mesh_or_path, up_axis):
+        """What identifies an input file for ``reuse_mesh`` (None: not reused)."""
+        if not self.reuse_mesh or not isinstance(mesh_or_path, (str, Path)):
+            return None
+        try:
+            st = Path(mesh_or_path).stat()
+            return (str(Path(mesh_or_path).resolve()), st.st_size, st.st_mtime_ns, str(up_axis), self.max_vertices,
+                    self._resolution)
+        except OSError:
+            return None
+
+    def _load(self, mesh_or_path, up_axis: str | None = None, timings: dict | None = None) -> PreparedMesh:
         verts, faces, file_up, source, look = _read_input(mesh_or_path)
         verts, faces = validate_mesh(verts, faces, source)
         if up_axis:
@@ -591,6 +617,14 @@ class Pipeline:
 
     def voxelise(self, prep: PreparedMesh) -> SDFStage:
         """Stage 2: SDF of the working mesh on the cubic grid."""
+        memo = self._mesh_memo
+        if memo is not None and memo[1] is prep:
+            if memo[2] is None:
+                self._mesh_memo = (memo[0], prep, self._voxelise(prep))
+            return self._mesh_memo[2]
+        return self._voxelise(prep)
+
+    def _voxelise(self, prep: PreparedMesh) -> SDFStage:
         from autorig.geometry.voxel import compute_sdf
 
         sdf = compute_sdf(prep.work_verts, prep.work_faces, resolution=self.resolution)

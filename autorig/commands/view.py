@@ -25,6 +25,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("folder", metavar="OUT", help="autorig rig output folder (or a rigged .glb)")
     p.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: a free one)")
     p.add_argument("--no-browser", action="store_true", help="print the URL only; do not open a browser")
+    p.add_argument("--edit", action="store_true",
+                   help="edit the joints in the page and re-rig the folder with them (writes into OUT only; "
+                        "the URL carries the token the writes need)")
+    p.add_argument("--threads", type=int, default=None, help=argparse.SUPPRESS)
     return p
 
 
@@ -62,14 +66,20 @@ def run(args) -> int:
         folder, main = resolve_target(args.folder)
         if not 0 <= int(args.port) <= 65535:
             raise InputError(f"--port must be 0..65535, got {args.port}")
+        if getattr(args, "edit", False) and not (folder / "report.json").is_file():
+            raise InputError(f"{folder}: --edit needs autorig rig's output folder (with its report.json)")
         try:
-            srv = make_server(folder, main, "127.0.0.1", args.port)
+            srv = make_server(folder, main, "127.0.0.1", args.port, edit=getattr(args, "edit", False),
+                              threads=_threads(args))
         except OSError as e:
             raise InputError(f"cannot listen on 127.0.0.1:{args.port}: {e.strerror or e}") from None
     except InputError as e:
         print(f"autorig view: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
     url = url_of(srv)
+    if srv.editor is not None:
+        # the networks load while the page does
+        threading.Thread(target=srv.editor.warm_up, daemon=True).start()
     print(f"autorig view: {folder / main} at {url}  (Ctrl-C to stop)", flush=True)
     if not args.no_browser and can_open_browser():
         # In a thread: some browsers' launchers block until the window closes.
@@ -81,6 +91,13 @@ def run(args) -> int:
     finally:
         srv.server_close()
     return 0
+
+
+def _threads(args) -> int:
+    """torch threads for the editor's re-rigs: as ``autorig rig`` chooses them."""
+    from autorig.commands.rig import thread_count
+
+    return thread_count(args)
 
 
 def _open(webbrowser, url: str) -> None:

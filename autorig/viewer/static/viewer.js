@@ -7,6 +7,7 @@
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { setupEditor } from './editor.js';
 
 const BACKGROUND = 0x1f232a;
 const api = { ready: false, error: null, clips: [], joints: [], mode: 'clip', clip: null, playing: true };
@@ -278,6 +279,19 @@ async function main() {
   const textured = skinned.filter((m) => [].concat(m.material).some((x) => x && x.map)).length;
   Object.assign(api, { selectClip, setTime, setMode, setPlaying, setWeightJoint, showSkeleton, renderNow,
                        duration, vertices: verts, main: man.main, meshes: skinned.length, textured });
+
+  if (man.edit) {
+    // autorig view --edit: the joints are edited in the input pose, over the mesh
+    const token = new URLSearchParams(window.location.search).get('token');
+    if (!token) throw new Error('edit mode: open the URL autorig view printed (it carries the token)');
+    const report = await (await fetch('files/report.json', { cache: 'no-store' })).json();
+    if (!inputPose) throw new Error('edit mode needs the input_pose clip of autorig rig');
+    setMode('input');
+    showSkeleton(false);  // the editor draws the joints being edited instead
+    for (const m of skinned) { m.computeBoundingBox(); m.computeBoundingSphere(); }  // picking in the input pose
+    setupEditor({ scene, camera, renderer, controls, skinned, bones, names: api.joints, height, api, renderNow,
+                  report, token, $ });
+  }
   api.ready = true;
 }
 
