@@ -98,10 +98,10 @@ def rig_folder(tmp_path_factory):
 class _ViewProcess:
     """``autorig view --no-browser`` in a child process; ``url`` from its first line."""
 
-    def __init__(self, folder: Path):
+    def __init__(self, folder: Path, *args: str):
         # Ctrl-C as in a terminal: a test run started as a background job of a non-interactive
         # shell inherits SIGINT ignored, and Python then never raises KeyboardInterrupt
-        self.p = subprocess.Popen([sys.executable, "-m", "autorig", "view", str(folder), "--no-browser"],
+        self.p = subprocess.Popen([sys.executable, "-m", "autorig", "view", str(folder), "--no-browser", *args],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
                                   preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         line = self.p.stdout.readline()
@@ -537,5 +537,115 @@ def test_textures_of_the_rig_are_shown(browser, tmp_path):
         browser.js("window.autorigViewer.setWeightJoint('Head')")
         browser.js("window.autorigViewer.setWeightJoint('')")
         assert browser.console == []
+    finally:
+        v.stop()
+
+
+def _drag(b: _Browser, start, end, steps: int = 8) -> None:
+    """A left-button drag from ``start`` to ``end`` (CSS pixels) as real input events."""
+    x0, y0 = start
+    x1, y1 = end
+    b.call("Input.dispatchMouseEvent", type="mouseMoved", x=x0, y=y0)
+    b.call("Input.dispatchMouseEvent", type="mousePressed", x=x0, y=y0, button="left", buttons=1, clickCount=1)
+    for t in np.linspace(0, 1, steps + 1)[1:]:
+        b.call("Input.dispatchMouseEvent", type="mouseMoved", x=x0 + t * (x1 - x0), y=y0 + t * (y1 - y0),
+               button="left", buttons=1)
+    b.call("Input.dispatchMouseEvent", type="mouseReleased", x=x1, y=y1, button="left", buttons=0, clickCount=1)
+
+
+def test_edit_drag_a_joint_and_rerig(browser, rig_folder, tmp_path):
+    """``autorig view OUT --edit``: drag an elbow onto the arm, mirror a hand, undo, re-rig; the new
+    rigged.glb has the elbow where it was dropped and the page shows it without errors.
+
+    (After the other page tests: it moves the shared browser, and works on a copy of the folder.)"""
+    import trimesh
+
+    folder = tmp_path / "edit"
+    shutil.copytree(rig_folder, folder)
+    v = _ViewProcess(folder, "--edit")
+    try:
+        assert "?token=" in v.url
+        _open(browser, v.url)
+        assert browser.js("window.autorigViewer.error") is None, browser.console
+        ed = "window.autorigViewer.edit"
+        names = browser.js(f"{ed}.names")
+        auto = np.array(browser.js(f"{ed}.joints()"))
+        H = float(json.loads((folder / "report.json").read_text())["mesh"]["height"])
+        # the page's joints are the rig's: the bones of rigged.glb in its input pose
+        np.testing.assert_allclose(np.array(browser.js("window.autorigViewer.bonePositions()")), auto,
+                                   atol=1e-4 * H)
+        _save(browser.screenshot(), "viewer-edit-before.png")
+
+        # drag the left elbow down its forearm, most of the way to the wrist
+        i = names.index("LeftForeArm")
+        x, y = browser.js(f"{ed}.screenOf('LeftForeArm')")
+        hx, hy = browser.js(f"{ed}.screenOf('LeftHand')")
+        target = (x + 0.6 * (hx - x), y + 0.6 * (hy - y))
+        hits = np.array(browser.js(f"{ed}.hitsAt({target[0]}, {target[1]})"))
+        assert len(hits) >= 2  # the cursor is over the forearm
+        _drag(browser, (x, y), target)
+        assert browser.js(f"{ed}.selected()") == "LeftForeArm"
+        moved = np.array(browser.js(f"{ed}.joints()"))
+        dropped = moved[i]
+        assert np.linalg.norm(dropped - auto[i]) > 0.01 * H
+        others = [k for k in range(len(names)) if k != i]
+        np.testing.assert_allclose(moved[others], auto[others])  # mirror off: nothing else moved
+        # its depth is the middle of the forearm's cross-section under the cursor: half way between
+        # where the view ray enters and leaves it, inside the arm
+        np.testing.assert_allclose(dropped, 0.5 * (hits[0] + hits[1]), atol=1e-6 * H)
+        mesh = trimesh.load(folder / "input.obj", process=False, force="mesh")
+        assert mesh.contains(dropped[None])[0]
+
+        # mirror: the right hand moves with the left, by the mirror image of the move
+        browser.js(f"{ed}.setMirror(true)")
+        hx, hy = browser.js(f"{ed}.screenOf('LeftHand')")
+        _drag(browser, (hx, hy), (hx + 25, hy - 10))  # out to the side and up
+        m2 = np.array(browser.js(f"{ed}.joints()"))
+        dl = m2[names.index("LeftHand")] - moved[names.index("LeftHand")]
+        dr = m2[names.index("RightHand")] - moved[names.index("RightHand")]
+        assert np.linalg.norm(dl) > 0.005 * H and np.linalg.norm(dr) == pytest.approx(np.linalg.norm(dl), rel=1e-6)
+        up = auto[names.index("Neck")] - auto[names.index("Hips")]
+        up /= np.linalg.norm(up)
+        assert abs(np.dot(dr - dl, up)) < 1e-6 * H  # the mirror plane holds the spine: height along it is kept
+        assert np.linalg.norm(dr - dl) > 0.5 * np.linalg.norm(dl)  # and the move across it is turned round
+        browser.js(f"{ed}.setMirror(false)")
+        # undo takes the hands back, redo repeats, undo again; reset is the automatic rig
+        browser.js(f"{ed}.undo()")
+        np.testing.assert_allclose(np.array(browser.js(f"{ed}.joints()")), moved)
+        browser.js(f"{ed}.redo()")
+        np.testing.assert_allclose(np.array(browser.js(f"{ed}.joints()")), m2)
+        browser.js(f"{ed}.undo()")
+        browser.js(f"{ed}.reset()")
+        np.testing.assert_allclose(np.array(browser.js(f"{ed}.joints()")), auto)
+        browser.js(f"{ed}.undo()")
+        np.testing.assert_allclose(np.array(browser.js(f"{ed}.joints()")), moved)
+
+        # a write without the token is refused, from the page's own origin too
+        before = (folder / "report.json").read_bytes()
+        st = browser.js("fetch('api/rig', {method: 'POST', headers: {'Content-Type': 'application/json'}, "
+                        "body: JSON.stringify({joints: {}})}).then((r) => r.status)")
+        assert st == 403 and (folder / "report.json").read_bytes() == before
+        browser.console.clear()  # the browser logs the refused request as a failed load
+
+        # re-rig: the server writes the folder, the page reloads it
+        browser.js("window.__before_rerig = true")
+        browser.js("document.getElementById('rerig').click()")
+        browser.wait_for("!window.__before_rerig && window.autorigViewer && "
+                         "(window.autorigViewer.ready || window.autorigViewer.error)", timeout=120)
+        assert browser.js("window.autorigViewer.error") is None
+        rep = json.loads((folder / "report.json").read_text())
+        assert rep["given_joints"]["names"] == names and rep["given_joints"]["source"] == "viewer"
+        new_bones = np.array(browser.js("window.autorigViewer.bonePositions()"))
+        assert np.linalg.norm(new_bones[i] - dropped) < 0.01 * H  # rigged.glb, as the page loads it
+        np.testing.assert_allclose(rep["joints"]["LeftForeArm"]["posed"], dropped, atol=1e-5 * H)
+        np.testing.assert_allclose(np.array(browser.js(f"{ed}.automatic()")), auto, atol=1e-5 * H)  # reset target
+        assert "wave" in browser.js("window.autorigViewer.clips")  # the folder's clips are still there
+        _save(browser.screenshot(), "viewer-edit-after.png")
+        assert browser.console == []
+
+        # save joints.json: a --joints file in the input's coordinates
+        assert browser.js(f"{ed}.saveJoints().then((a) => a.path)") == "joints.json"
+        saved = json.loads((folder / "joints.json").read_text())
+        np.testing.assert_allclose(saved["LeftForeArm"], dropped, atol=1e-5 * H)  # the demo's file is Y up
     finally:
         v.stop()

@@ -30,12 +30,15 @@ export function setupEditor(ctx) {
   const automatic = report.automatic_joints ? fromReport(report.automatic_joints) : current.map((v) => v.clone());
   const given = new Set((report.given_joints && report.given_joints.names) || []);
 
-  // The body's left-right axis, for mirroring, from the automatic rig's paired joints.
+  // The body's left-right axis, for mirroring, from the automatic rig's paired joints and spine.
   const lateral = new THREE.Vector3();
   for (const n of ['LeftArm', 'LeftUpLeg', 'LeftShoulder', 'LeftForeArm', 'LeftLeg']) {
     const a = automatic[names.indexOf(n)], b = automatic[names.indexOf(partner(n))];
     if (a && b) lateral.add(a.clone().sub(b).normalize());
   }
+  // the mirror plane holds the spine: the axis is taken across it
+  const up = automatic[names.indexOf('Neck')].clone().sub(automatic[names.indexOf('Hips')]).normalize();
+  lateral.sub(up.clone().multiplyScalar(lateral.dot(up)));
   if (lateral.lengthSq() < 1e-12) lateral.set(1, 0, 0);
   lateral.normalize();
   const mirrorDelta = (d) => d.clone().sub(lateral.clone().multiplyScalar(2 * d.dot(lateral)));
@@ -110,12 +113,16 @@ export function setupEditor(ctx) {
   }
   // Where a dragged joint goes: the middle of the first cross-section of the mesh under the
   // cursor; off the mesh, the plane through the joint facing the camera.
-  function placeAt(e, i) {
+  function surfaceHits(e) {
     raycaster.setFromCamera(ndc(e), camera);
     const saved = skinned.map((m) => m.material);
     skinned.forEach((m) => { m.material = both; });
     const hits = raycaster.intersectObjects(skinned, false);
     skinned.forEach((m, k) => { m.material = saved[k]; });
+    return hits;
+  }
+  function placeAt(e, i) {
+    const hits = surfaceHits(e);
     if (hits.length >= 2) return hits[0].point.clone().add(hits[1].point).multiplyScalar(0.5);
     if (hits.length === 1) return hits[0].point.clone();
     const n = camera.getWorldDirection(new THREE.Vector3());
@@ -220,6 +227,8 @@ export function setupEditor(ctx) {
     joints: () => current.map((p) => p.toArray()),
     automatic: () => automatic.map((p) => p.toArray()),
     screenOf: (name) => screenOf(names.indexOf(name)),
+    // the surface points under a page position (CSS pixels), nearest first
+    hitsAt: (x, y) => surfaceHits({ clientX: x, clientY: y }).map((h) => h.point.toArray()),
     selected: () => (selected >= 0 ? names[selected] : null),
     setMirror: (on) => { api.edit.mirror = !!on; $('mirror').checked = !!on; },
     moveTo: (name, xyz) => { remember(); current[names.indexOf(name)].set(...xyz); redraw(); },

@@ -277,8 +277,10 @@ async function main() {
   });
 
   const textured = skinned.filter((m) => [].concat(m.material).some((x) => x && x.map)).length;
+  // the joints of the model as drawn now (world frame = the GLB's), in api.joints' order
+  const bonePositions = () => bones.map((b) => b.getWorldPosition(new THREE.Vector3()).toArray());
   Object.assign(api, { selectClip, setTime, setMode, setPlaying, setWeightJoint, showSkeleton, renderNow,
-                       duration, vertices: verts, main: man.main, meshes: skinned.length, textured });
+                       duration, bonePositions, vertices: verts, main: man.main, meshes: skinned.length, textured });
 
   if (man.edit) {
     // autorig view --edit: the joints are edited in the input pose, over the mesh
