@@ -48,7 +48,7 @@ def main() -> int:
 
     from benchmark_pipeline import character, load_average, machine, write_game_obj
 
-    from autorig.commands.rig import DEFAULT_FORMATS, rig_to_folder
+    from autorig.commands.rig_folder import DEFAULT_FORMATS, rig_to_folder
     from autorig.pipeline import Pipeline
     from autorig.viewer.edit import Editor
 

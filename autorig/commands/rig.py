@@ -28,7 +28,7 @@ import sys
 import time
 from pathlib import Path
 
-from autorig.commands.rig_folder import DEFAULT_FORMATS, FORMATS, rig_to_folder
+from autorig.commands.rig_folder import DEFAULT_FORMATS, FORMATS, rig_to_folder, thread_count
 from autorig.errors import UsageError, one_line
 
 
@@ -51,21 +51,6 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
                    help="CPU threads for the networks (default: all cores but one, at least 1: the networks are "
                         "small, and on a busy machine torch's thread pool costs more than it gains)")
     p.add_argument("--resolution", type=int, default=None, help=argparse.SUPPRESS)
-
-
-def thread_count(args) -> int:
-    """torch intra-op threads from ``--threads`` (default: cores - 1, at least 1).
-
-    Measured on the 2-core development machine under load: the 8K-vertex rig took
-    0.73 s with 1 thread and 2.99 s with torch's default of 2. The count is applied
-    by the pipeline when it loads the networks, so bad inputs fail before torch loads.
-    """
-    import os
-
-    n = getattr(args, "threads", None)
-    if n is not None and n < 1:
-        raise UsageError(f"--threads must be at least 1, got {n}")
-    return int(n) if n is not None else max(1, (os.cpu_count() or 1) - 1)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:

@@ -19,6 +19,23 @@ FILENAMES = {"glb": "rigged.glb", "obj": "unposed.obj", "bvh": "skeleton.bvh", "
              "rig": "rig.txt", "png": "preview.png", "json": "report.json", "fbx": "rigged.fbx"}
 
 
+def thread_count(args) -> int:
+    """torch intra-op threads from ``--threads`` (default: cores - 1, at least 1).
+
+    Measured on the 2-core development machine under load: the 8K-vertex rig took
+    0.73 s with 1 thread and 2.99 s with torch's default of 2. The count is applied
+    by the pipeline when it loads the networks, so bad inputs fail before torch loads.
+    """
+    import os
+
+    n = getattr(args, "threads", None)
+    if n is not None and n < 1:
+        from autorig.errors import UsageError
+
+        raise UsageError(f"--threads must be at least 1, got {n}")
+    return int(n) if n is not None else max(1, (os.cpu_count() or 1) - 1)
+
+
 def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, device="cpu", max_vertices=8000,
                   weights=None, resolution=None, pipeline=None, title: str | None = None,
                   extra_files: dict | None = None, threads: int | None = None, given_joints=None,

@@ -95,7 +95,7 @@ def run(args) -> int:
 
 def _threads(args) -> int:
     """torch threads for the editor's re-rigs: as ``autorig rig`` chooses them."""
-    from autorig.commands.rig import thread_count
+    from autorig.commands.rig_folder import thread_count
 
     return thread_count(args)
 

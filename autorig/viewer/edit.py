@@ -112,7 +112,7 @@ class Editor:
             self._gate.release()
 
     def _rig(self, body: dict) -> dict:
-        from autorig.commands.rig import FILENAMES, rig_to_folder
+        from autorig.commands.rig_folder import FILENAMES, rig_to_folder
         from autorig.io.atomic import update_dir_in_place
 
         t0 = time.perf_counter()
