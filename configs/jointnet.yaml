@@ -37,6 +37,7 @@ decode:
   canonical: false      # labelled sides: grids turned by whole quarter turns to face +Z (training: the true
                         # facing; inference: FacingNet's), one channel per joint and side, read by argmax
   mirror_tta: true      # canonical: also read the mirrored view (2x JointNet cost)
+  facing_check: false   # canonical: also read the half-turned view, keep the surer one (2x again)
   margin_voxels: 1.0    # peaks restricted to heatmap voxels with SDF <= this many input voxels
   k: 4                  # skeleton: local maxima kept per heatmap
   w_len: 1.0            # skeleton: bone-length prior weight (prior measured on the training split)

@@ -124,3 +124,22 @@ def test_dataset_canonical_samples_face_plus_z(tiny_dataset):
         fn = facing_of_joints(noisy[i]["joints"])
         assert math.degrees(math.atan2(abs(fn[0]), fn[2])) <= 45 + 45 + 1e-6
     assert len(seen) >= 2   # the tiny poses have random yaw: the turns differ, so the test can fail
+
+
+def test_facing_check_keeps_the_surer_of_the_two_half_turns(net):
+    """With ``facing_check`` the half-turned reading replaces the first exactly when its peaks are surer,
+    so the result is one of the two readings, and the surer one."""
+    from autorig.models.jointnet import peak_confidence, read_logits
+
+    torch.manual_seed(5)
+    x = torch.randn(4, 1, 16, 16, 16)
+    facing = np.array([[0, 0, 1.0], [1.0, 0, 0], [0, 0, -1.0], [-0.7, 0, 0.7]])
+    dec = {"canonical": True, "mirror_tta": True}
+    with torch.no_grad():
+        first = read_logits(net, x, dec, facing)
+        back = read_logits(net, x, dec, -facing * np.array([1, 0, 1]))   # the opposite facing: turns + 2
+        checked = read_logits(net, x, {**dec, "facing_check": True}, facing)
+    pick_back = peak_confidence(back) > peak_confidence(first)
+    for b in range(4):
+        torch.testing.assert_close(checked[b], (back if pick_back[b] else first)[b], rtol=0, atol=0)
+    assert (peak_confidence(checked) >= peak_confidence(first) - 1e-6).all()

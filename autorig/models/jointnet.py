@@ -544,6 +544,11 @@ def canonical_logits(model: "JointNet", x: torch.Tensor, turns, mirror: bool = T
     return torch.cat([_turn(canon[b:b + 1], 4 - turns[b]) for b in range(B)])
 
 
+def peak_confidence(logits: torch.Tensor) -> torch.Tensor:
+    """(B, J, r, r, r) logits -> (B,) the mean over joints of each heatmap's peak log-probability."""
+    return F.logsigmoid(logits.float().flatten(2).max(-1).values).mean(-1)
+
+
 @torch.no_grad()
 def read_logits(model: "JointNet", x: torch.Tensor, decode: dict, facing=None) -> torch.Tensor:
     """Last-stack logits the way the checkpoint's decoder says its network is read: turned to face
@@ -560,8 +565,16 @@ def read_logits(model: "JointNet", x: torch.Tensor, decode: dict, facing=None) -
         if facing is None:
             raise ValueError("this JointNet reads the body turned to face +Z: it needs a facing (FacingNet)")
         f = facing.detach().cpu().numpy() if isinstance(facing, torch.Tensor) else np.asarray(facing)
-        return canonical_logits(model, x, facing_quarter_turns(f.reshape(-1, 3)),
-                                mirror=bool(decode.get("mirror_tta", True)))
+        turns = facing_quarter_turns(f.reshape(-1, 3))
+        mirror = bool(decode.get("mirror_tta", True))
+        logits = canonical_logits(model, x, turns, mirror=mirror)
+        if decode.get("facing_check"):
+            # a facing wrong by a half turn shows the network a body from behind; read that view too and
+            # keep whichever the heatmaps are surer of (the mean of the joints' peak log-probability)
+            back = canonical_logits(model, x, (turns + 2) % 4, mirror=mirror)
+            better = peak_confidence(back) > peak_confidence(logits)
+            logits = torch.where(better[:, None, None, None, None], back, logits)
+        return logits
     if decode.get("tta"):
         return tta_logits(model, x)
     return model(x)[-1]
