@@ -525,7 +525,9 @@ class Pipeline:
                  reuse_mesh: bool = False):
         self.weights = weights
         self.reuse_mesh = bool(reuse_mesh)
-        self._mesh_memo: tuple | None = None  # (key, PreparedMesh, SDFStage or None)
+        # reuse_mesh: {"key", "prep": PreparedMesh, "sdf": SDFStage, and the joint-independent
+        # helpers run() computes from them ("tables", "transfer", "readout")}
+        self._mesh_memo: dict | None = None
         self.threads = threads
         self.overlap = bool(overlap)
         self.device = device
@@ -561,11 +563,11 @@ class Pipeline:
     def load(self, mesh_or_path, up_axis: str | None = None, timings: dict | None = None) -> PreparedMesh:
         """Stage 1: read (if a path), validate, normalise and decimate (timed as ``decimate``)."""
         key = self._memo_key(mesh_or_path, up_axis)
-        if key is not None and self._mesh_memo is not None and self._mesh_memo[0] == key:
-            return self._mesh_memo[1]
+        if key is not None and self._mesh_memo is not None and self._mesh_memo["key"] == key:
+            return self._mesh_memo["prep"]
         prep = self._load(mesh_or_path, up_axis, timings)
         if key is not None:
-            self._mesh_memo = (key, prep, None)
+            self._mesh_memo = {"key": key, "prep": prep}
         return prep
 
     def _memo_key(self, mesh_or_path, up_axis):
@@ -617,12 +619,16 @@ class Pipeline:
 
     def voxelise(self, prep: PreparedMesh) -> SDFStage:
         """Stage 2: SDF of the working mesh on the cubic grid."""
+        return self._reused(prep, "sdf", self._voxelise, prep)
+
+    def _reused(self, prep: PreparedMesh, name: str, fn, *args):
+        """``fn(*args)``, kept for the next run while ``prep`` is the remembered mesh (``reuse_mesh``)."""
         memo = self._mesh_memo
-        if memo is not None and memo[1] is prep:
-            if memo[2] is None:
-                self._mesh_memo = (memo[0], prep, self._voxelise(prep))
-            return self._mesh_memo[2]
-        return self._voxelise(prep)
+        if memo is None or memo["prep"] is not prep:
+            return fn(*args)
+        if name not in memo:
+            memo[name] = fn(*args)
+        return memo[name]
 
     def _voxelise(self, prep: PreparedMesh) -> SDFStage:
         from autorig.geometry.voxel import compute_sdf
@@ -802,10 +808,11 @@ class Pipeline:
                 import trimesh  # noqa: F401
         if pool is not None:
             # Neither depends on the networks: the second thread does them during the SDF.
-            tables = pool.submit(skinnet_tables, prep.work_verts, prep.work_faces,
+            tables = pool.submit(self._reused, prep, "tables", skinnet_tables, prep.work_verts, prep.work_faces,
                                  int(self.models.skinnet.hparams.get("knn", 8)))
             if prep.decimated:
-                transfer = pool.submit(transfer_geometry, prep.work_verts, prep.work_faces, prep.base_verts)
+                transfer = pool.submit(self._reused, prep, "transfer", transfer_geometry, prep.work_verts,
+                                       prep.work_faces, prep.base_verts)
         with _timed(t, "sdf"):
             sdf = self.voxelise(prep)
         readout = None
@@ -815,7 +822,7 @@ class Pipeline:
             # The geodesics' joint-independent half, on the helper while JointNet runs (queued
             # before JointNet's mirrored views: measured 0.12 -> 0.08 s off the geodesic
             # stage for ~0.02 s more JointNet on the 8K reference).
-            readout = pool.submit(volume_readout, prep.work_verts, sdf.sdf)
+            readout = pool.submit(self._reused, prep, "readout", volume_readout, prep.work_verts, sdf.sdf)
         with _timed(t, "jointnet"):
             joints = self.joints(sdf, pool=pool, given=given)
         if given_joints is not None and joints.automatic is None and given_joints.automatic is not None:

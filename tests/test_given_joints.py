@@ -319,3 +319,25 @@ def test_joints_with_a_batch_is_a_usage_error(rigged, tmp_path):
     (tmp_path / "j.json").write_text('{"LeftLeg": [0, 0, 50]}')
     p = _cli("rig", src, src, "-o", tmp_path / "o", "--joints", tmp_path / "j.json")
     assert p.returncode == 2 and "one input" in p.stderr and not (tmp_path / "o").exists()
+
+
+def test_reused_mesh_gives_the_same_rig(rigged):
+    """``Pipeline(reuse_mesh=True)`` (the editor's) keeps the mesh, SDF and joint-independent helpers
+    between runs of one file: the rigs are those of a fresh pipeline, and a changed file is read again."""
+    from autorig.io.joints_file import read_joints_file
+    from autorig.pipeline import Pipeline
+
+    d, src, out, c, _ = rigged
+    given = read_joints_file(out / "report.json")
+    fresh = Pipeline(weights=tiny_weights(), max_vertices=2000).run(src, up_axis="Z", given_joints=given)
+    pipe = Pipeline(weights=tiny_weights(), max_vertices=2000, reuse_mesh=True)
+    for _ in range(2):
+        res = pipe.run(src, up_axis="Z", given_joints=given)
+        np.testing.assert_array_equal(res.weights, fresh.weights)
+        np.testing.assert_array_equal(res.unposed_verts, fresh.unposed_verts)
+    assert res.stats.working_vertices <= 2000 < res.stats.vertices  # decimated: the transfer was reused too
+    assert pipe._mesh_memo is not None and {"sdf", "tables", "transfer", "readout"} <= set(pipe._mesh_memo)
+    memo = pipe._mesh_memo["prep"]
+    os.utime(src, ns=(os.stat(src).st_atime_ns, os.stat(src).st_mtime_ns + 10 ** 9))
+    pipe.run(src, up_axis="Z", given_joints=given)
+    assert pipe._mesh_memo["prep"] is not memo  # the file changed: read again
