@@ -53,8 +53,8 @@ def decode_with_given(logits, sdf, origin, voxel_size: float, resolution: int, c
     import torch
     import torch.nn.functional as F
 
-    from autorig.models.joint_decode import (CENTRE_JOINTS, PAD, centre_joint_indices, centre_joints,
-                                             decode_params, heatmap_peaks, refine_peaks)
+    from autorig.models.joint_decode import (CENTRE_JOINTS, PAD, _crossing, centre_joint_indices, centre_joints,
+                                             decode_params, heatmap_peaks, height_cost_of, refine_peaks)
     from autorig.models.jointnet import heatmap_spec, occupancy_mask
 
     cfg = dict(cfg or {})
@@ -75,6 +75,13 @@ def decode_with_given(logits, sdf, origin, voxel_size: float, resolution: int, c
     peaks = np.stack([np.asarray(hs.grid_to_world(refine_peaks(logp[[j] * prm.k], pk[j])))
                       for j in range(NUM_JOINTS)])                                   # (22, k, 3)
 
+    # the height prior's frame, as the decoder takes it: the occupied heatmap voxels' lowest and highest
+    y_range = (0.0, 1.0)
+    if prm.w_height and np.asarray(prm.height_cost).size and mask.any():
+        ys = np.nonzero(mask.any((0, 2)))[0]
+        yc = hs.axis_centres()[1]
+        y_range = (float(yc[ys.min()] - q / 2), float(yc[ys.max()] + q / 2))
+
     def logp_at(j: int, x: np.ndarray) -> np.ndarray:
         g = np.clip(np.rint(np.asarray(hs.world_to_grid(x.reshape(-1, 3)))).astype(np.int64), 0, r - 1)
         return logp[j][g[:, 0], g[:, 1], g[:, 2]]
@@ -91,7 +98,7 @@ def decode_with_given(logits, sdf, origin, voxel_size: float, resolution: int, c
             if all(np.linalg.norm(p - pts[k]) > 0.5 * q for k in keep):
                 keep.append(i)
         pts = pts[keep]
-        un = np.max(np.stack([logp_at(i, pts) for i in js]), axis=0)
+        un = np.max(np.stack([logp_at(i, pts) for i in js]), axis=0) - height_cost_of(prm, j, pts, y_range)
         # the automatic skeleton's own place is as good as the best peak, plus a tie-breaker
         is_auto = np.linalg.norm(pts - auto[j], axis=-1) < 1e-9
         un = np.where(is_auto, un.max() + _KEEP_BONUS, un)
@@ -127,6 +134,10 @@ def decode_with_given(logits, sdf, origin, voxel_size: float, resolution: int, c
         dist = np.linalg.norm(pa[:, None, :, None] - pb[None, :, None, :], axis=-1)          # (Ma, Mb, 4, 4)
         clash = (dist < prm.overlap_voxels * q).sum((-1, -2))
         tot = sa[:, None] + sb[None, :] - prm.w_overlap * clash
+        if prm.w_cross and part in prm.cross_parts.split(","):
+            # chains that swap sides part-way (a hip on the right, its knee on the left) cost as in the decoder
+            cross = _crossing(np.concatenate([pa, pb]), up)[: len(pa), len(pa):]
+            tot = tot - prm.w_cross * cross / max(torso, 1e-9)
         a, b = np.unravel_index(int(np.argmax(tot)), tot.shape)
         (labelled if touched else unlabelled)[part] = (pa[a], pb[b], True)
 
