@@ -45,11 +45,12 @@ def to_dev(batch: dict, device) -> dict:
 
 @torch.no_grad()
 def validate(model, ds, items, rt, batch_size: int) -> dict:
-    """Wrong-side share and mean facing angle (deg, in the torso's plane) per source kind."""
+    """Wrong-side share, share more than 45 deg off (where a labelled-sides JointNet's quarter turn may be
+    wrong) and mean facing angle (deg, in the torso's plane) per source kind."""
     model.eval()  # BatchNorm running statistics
-    sums = {"n": 0.0, "wrong": 0.0, "angle": 0.0}
+    sums = {"n": 0.0, "wrong": 0.0, "angle": 0.0, "off45": 0.0}
     for kind in common.REPORT_KINDS:
-        sums.update({f"{kind}/n": 0.0, f"{kind}/wrong": 0.0, f"{kind}/angle": 0.0})
+        sums.update({f"{kind}/n": 0.0, f"{kind}/wrong": 0.0, f"{kind}/angle": 0.0, f"{kind}/off45": 0.0})
     for i0 in range(0, len(items), batch_size):
         b = to_dev(collate_dense([ds[i] for i in items[i0:i0 + batch_size]]), rt.device)
         pred = predict_facing(model, b["input"], tta=True).double().cpu().numpy()
@@ -59,15 +60,17 @@ def validate(model, ds, items, rt, batch_size: int) -> dict:
         cos = facing_agreement(pred, target, up)
         sums["n"] += len(cos)
         sums["wrong"] += float((cos <= 0).sum())
+        sums["off45"] += float((cos < np.sqrt(0.5)).sum())
         sums["angle"] += float(np.degrees(np.arccos(np.clip(cos, -1, 1))).sum())
         for kind, sel in common.kind_masks(b["kind"]).items():
             sums[f"{kind}/n"] += float(sel.sum())
             sums[f"{kind}/wrong"] += float((cos[sel] <= 0).sum())
+            sums[f"{kind}/off45"] += float((cos[sel] < np.sqrt(0.5)).sum())
             sums[f"{kind}/angle"] += float(np.degrees(np.arccos(np.clip(cos[sel], -1, 1))).sum())
     model.train()
     n = max(sums["n"], 1.0)
-    return {"val_wrong_side": sums["wrong"] / n, "val_angle_deg": sums["angle"] / n,
-            **common.kind_rows(sums, "val", {"wrong_side": "wrong", "angle_deg": "angle"})}
+    return {"val_wrong_side": sums["wrong"] / n, "val_off45": sums["off45"] / n, "val_angle_deg": sums["angle"] / n,
+            **common.kind_rows(sums, "val", {"wrong_side": "wrong", "off45": "off45", "angle_deg": "angle"})}
 
 
 def main(argv=None) -> int:
