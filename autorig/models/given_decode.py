@@ -3,8 +3,9 @@
 ``autorig rig --joints`` and the viewer's re-rig fix some joints by hand. Those are kept
 exactly; the rest come from JointNet's heatmaps, but chosen *given* the fixed ones, by the
 same building blocks as the skeleton decoder (:mod:`autorig.models.joint_decode`): the
-strongest peaks of each heatmap as candidates, the bone-length prior between neighbours,
-and no two chains of a limb pair on the same peaks. So a given knee decides which peaks
+strongest peaks of each heatmap as candidates, the bone-length prior between neighbours, the
+height prior, no two chains of a limb pair on the same peaks, and the cost of two chains that
+swap sides part-way (``w_cross``). So a given knee decides which peaks
 make that leg (and the other leg keeps off them), a given groin (the hips) is where both
 legs hang from, and a given left limb names the sides of the others (the facing it
 implies).

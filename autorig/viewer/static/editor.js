@@ -134,7 +134,7 @@ export function setupEditor(ctx) {
   canvas.addEventListener('pointerdown', (e) => {
     if (e.button !== 0) return;
     const i = pick(e);
-    if (i < 0) return;
+    if (i < 0 || !group.visible) return;
     controls.enabled = false;  // this press moves a joint, not the camera
     selected = i;
     const j = names.indexOf(partner(names[i]));
@@ -232,6 +232,7 @@ export function setupEditor(ctx) {
     selected: () => (selected >= 0 ? names[selected] : null),
     setMirror: (on) => { api.edit.mirror = !!on; $('mirror').checked = !!on; },
     moveTo: (name, xyz) => { remember(); current[names.indexOf(name)].set(...xyz); redraw(); },
+    show: (on) => { group.visible = !!on; renderNow(); },
   };
   redraw();
   return api.edit;

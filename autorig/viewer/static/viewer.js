@@ -154,6 +154,8 @@ async function main() {
 
   function setMode(mode) {
     api.mode = mode;
+    // the editor's joints are posed joints: drawn over the input pose only
+    if (api.edit) api.edit.show(mode === 'input');
     for (const r of document.querySelectorAll('input[name=mode]')) r.checked = r.value === mode;
     if (mode === 'tpose') {
       useAction(null);
