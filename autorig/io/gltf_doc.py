@@ -8,6 +8,9 @@ the same way.
 
 Decoded here:
 
+* ``KHR_draco_mesh_compression``: a primitive's compressed geometry, decoded by Google's
+  Draco decoder (PyPI ``DracoPy``) into the accessors the primitive names; indices and
+  attributes of that primitive are then read like any others.
 * ``EXT_meshopt_compression``: compressed buffer views (:mod:`autorig.io.meshopt_decode`);
   fallback buffers without data are never read.
 * ``KHR_mesh_quantization``: integer attributes; ``normalized`` ones are dequantized by
@@ -43,6 +46,7 @@ DTYPE = {_FLOAT: np.float32, _UBYTE: np.uint8, _USHORT: np.uint16, _UINT: np.uin
 #: extensions change only how the surface looks, which the rig does not depend on; the
 #: look code keeps what it understands and says what it dropped.
 READABLE_REQUIRED = frozenset({
+    "KHR_draco_mesh_compression",
     "EXT_meshopt_compression",
     "KHR_mesh_quantization",
     "EXT_texture_webp",
@@ -131,6 +135,17 @@ class GltfDocument:
                     raise InputError(f"{path}: missing buffer file {side.name}")
                 self.buffers.append(side.read_bytes())
         self._views: dict[int, bytes] = {}
+        #: accessor -> the Draco primitive that defines it (mesh, primitive)
+        self._draco_of: dict[int, tuple[int, int]] = {}
+        self._decoded: dict[int, np.ndarray] = {}
+        for mi, m in enumerate(self.j.get("meshes", [])):
+            for pi, prim in enumerate(m.get("primitives", [])):
+                if "KHR_draco_mesh_compression" in (prim.get("extensions") or {}):
+                    refs = list(prim.get("attributes", {}).values())
+                    if "indices" in prim:
+                        refs.append(prim["indices"])
+                    for a in refs:
+                        self._draco_of[int(a)] = (mi, pi)
 
     @property
     def extensions_used(self) -> list[str]:
@@ -171,9 +186,56 @@ class GltfDocument:
             raise InputError(f"{self.path}: buffer {b} holds no data (a compression fallback placeholder)")
         return data
 
+    def _decode_draco(self, mi: int, pi: int) -> None:
+        """Decode a KHR_draco_mesh_compression primitive into its accessors."""
+        prim = self.j["meshes"][mi]["primitives"][pi]
+        ext = prim["extensions"]["KHR_draco_mesh_compression"]
+        try:
+            import DracoPy
+        except ImportError:  # a plain dependency; only a broken install lacks it
+            raise UnsupportedExtensionError(
+                f"{self.path}: KHR_draco_mesh_compression needs the DracoPy package (pip install DracoPy)") from None
+        try:
+            mesh = DracoPy.decode(self.buffer_view(ext["bufferView"]))
+        except Exception as e:  # DracoPy raises its own and ValueError/RuntimeError kinds
+            raise InputError(f"{self.path}: mesh {mi} primitive {pi}: Draco data does not decode "
+                             f"({type(e).__name__}: {e})") from None
+        for name, uid in ext.get("attributes", {}).items():
+            acc = prim.get("attributes", {}).get(name)
+            if acc is None:
+                continue
+            att = mesh.get_attribute_by_unique_id(int(uid))
+            if att is None:
+                raise InputError(f"{self.path}: mesh {mi} primitive {pi}: Draco data has no attribute {uid} ({name})")
+            self._decoded[int(acc)] = self._as_accessor(int(acc), np.asarray(att["data"]))
+        if "indices" in prim:
+            faces = getattr(mesh, "faces", None)
+            if faces is None:
+                raise InputError(f"{self.path}: mesh {mi} primitive {pi}: Draco data is a point cloud")
+            ia = int(prim["indices"])
+            self._decoded[ia] = self._as_accessor(ia, np.asarray(faces).reshape(-1, 1))
+
+    def _as_accessor(self, i: int, data: np.ndarray) -> np.ndarray:
+        a = self.j["accessors"][i]
+        nc = NCOMP[a["type"]]
+        dt = np.dtype(DTYPE[a["componentType"]])
+        data = data.reshape(len(data), -1)
+        if data.shape[1] != nc or len(data) != int(a["count"]):
+            raise InputError(f"{self.path}: accessor {i}: Draco decoded {data.shape[0]} x {data.shape[1]} values, "
+                             f"the accessor says {a['count']} x {nc}")
+        if np.issubdtype(dt, np.integer) and not np.issubdtype(data.dtype, np.integer):
+            raise InputError(f"{self.path}: accessor {i}: Draco decoded floats for an integer accessor")
+        return data.astype(dt)
+
     def accessor_raw(self, i: int) -> np.ndarray:
         """(count, ncomp) accessor ``i`` in its stored component type (sparse applied)."""
-        a = self.j["accessors"][int(i)]
+        i = int(i)
+        if i in self._draco_of:
+            if i not in self._decoded:
+                self._decode_draco(*self._draco_of[i])
+            if i in self._decoded:
+                return self._decoded[i].copy()
+        a = self.j["accessors"][i]
         ctype, count = a["componentType"], int(a["count"])
         nc = NCOMP[a["type"]]
         dt = np.dtype(DTYPE[ctype])
