@@ -224,6 +224,8 @@ def image_mime(data: bytes, fallback: str = "image/png") -> str:
         return "image/bmp"
     if data[:4] in (b"II*\x00", b"MM\x00*"):
         return "image/tiff"
+    if data[:12] == b"\xabKTX 20\xbb\r\n\x1a\n":
+        return "image/ktx2"
     if data[:4] == b"DDS ":
         return "image/vnd-ms.dds"
     if data[:10] == b"\x00\x00\x02\x00\x00\x00\x00\x00\x00\x00" or data[-18:-2] == b"TRUEVISION-XFILE":

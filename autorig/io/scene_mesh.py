@@ -91,28 +91,42 @@ def read_look_tables(doc) -> tuple[list[Material], list[Texture], list[Image], l
     warnings: list[str] = []
     images: list[Image] = []
     image_map: dict[int, int] = {}
+    ktx2: set[int] = set()
     for k, img in enumerate(j.get("images", [])):
         data = doc.image_bytes(img)
         if data is None:
             warnings.append(f"image {img.get('name') or img.get('uri') or k} is missing; its textures are dropped")
             continue
+        mime = image_mime(data, str(img.get("mimeType", "image/png")))
+        if mime == "image/ktx2":
+            ktx2.add(k)
+            continue
         image_map[k] = len(images)
-        images.append(Image(data, image_mime(data, str(img.get("mimeType", "image/png"))),
+        images.append(Image(data, mime,
                             str(img.get("name") or Path(unquote(img.get("uri", "") or "")).stem or f"image{k}")))
     samplers = j.get("samplers", [])
     textures: list[Texture] = []
     tex_map: dict[int, int] = {}
+    basisu: list[str] = []
     for k, t in enumerate(j.get("textures", [])):
         src = t.get("source")
-        if src is None:  # e.g. only an extension's source (KTX2, WebP): not kept
+        name = None
+        if src is None:  # only an extension's source: WebP (Pillow reads it), KTX2 (nothing here does)
             exts = t.get("extensions", {}) or {}
-            src = next((e.get("source") for e in exts.values() if isinstance(e, dict) and "source" in e), None)
+            name, src = next(((n, e.get("source")) for n, e in exts.items() if isinstance(e, dict) and "source" in e),
+                             (None, None))
+        if src in ktx2 or (src is None and name == "KHR_texture_basisu"):
+            basisu.append(str(t.get("name") or k))
+            continue
         if src not in image_map:
             continue
         s = t.get("sampler")
         sampler = dict(samplers[s]) if s is not None and 0 <= s < len(samplers) else None
         tex_map[k] = len(textures)
         textures.append(Texture(image_map[src], sampler, str(t.get("name", ""))))
+    if basisu:
+        warnings.append(f"{len(basisu)} KTX2 texture(s) (KHR_texture_basisu: {', '.join(basisu[:5])}"
+                        f"{', ...' if len(basisu) > 5 else ''}) dropped: autorig does not decode KTX2 images")
     materials = []
     for m in j.get("materials", []):
         mat = Material.from_gltf(m)
