@@ -160,6 +160,8 @@ class PreparedMesh:
     base_index: np.ndarray | None = None
     #: the input's primitives, UVs and materials over ``file_verts`` (autorig.io.materials.Look), or None
     look: object = None
+    #: metres per file unit as the file states it; None where the format has no unit
+    unit_meters: float | None = None
 
     def __post_init__(self):
         if self.base_verts is None:
@@ -285,6 +287,16 @@ class RigResult:
     given_joints: tuple[str, ...] = ()
     #: (22, 3) output frame: the automatic rig's posed joints, when known and joints were given
     automatic_joints: np.ndarray | None = None
+    #: metres per file unit as the input states it (FBX: 0.01 for centimetres; glTF: 1);
+    #: None where the format has no unit. Only the glTF output is scaled by it
+    #: (:attr:`gltf_scale`): glTF's unit is the metre.
+    unit_meters: float | None = None
+
+    @property
+    def gltf_scale(self) -> float:
+        """The factor the glTF output's positions get so that they are in metres (1 when
+        the input's unit is unknown: such files are taken as metres)."""
+        return float(self.unit_meters) if self.unit_meters else 1.0
 
     @property
     def local_rot(self) -> np.ndarray:
@@ -582,7 +594,7 @@ class Pipeline:
             return None
 
     def _load(self, mesh_or_path, up_axis: str | None = None, timings: dict | None = None) -> PreparedMesh:
-        verts, faces, file_up, source, look = _read_input(mesh_or_path)
+        verts, faces, file_up, source, look, unit = _read_input(mesh_or_path)
         verts, faces = validate_mesh(verts, faces, source)
         if up_axis:
             up = str(up_axis)
@@ -615,7 +627,7 @@ class Pipeline:
             decimated = True
         stats = _mesh_stats(verts, faces, norm, up, work_v, work_f, base_v, base_f)
         return PreparedMesh(verts, faces, norm, net, work_v, work_f, decimated, stats, source,
-                            base_v, base_f, base_index, look=look)
+                            base_v, base_f, base_index, look=look, unit_meters=unit)
 
     def voxelise(self, prep: PreparedMesh) -> SDFStage:
         """Stage 2: SDF of the working mesh on the cubic grid."""
@@ -766,6 +778,7 @@ class Pipeline:
             given_joints=tuple(JOINT_NAMES[j] for j in np.flatnonzero(joints.given)) if joints.given is not None
             else (),
             automatic_joints=None if joints.automatic is None else out(joints.automatic),
+            unit_meters=prep.unit_meters,
         )
 
     def _helper(self):
@@ -852,20 +865,21 @@ class Pipeline:
 
 
 def _read_input(mesh_or_path):
-    """(verts, faces, up_axis or None, source name, look or None) from any accepted input."""
+    """(verts, faces, up_axis or None, source name, look or None, unit_meters or None) from
+    any accepted input."""
     if isinstance(mesh_or_path, (str, Path)):
         path = Path(mesh_or_path)
-        v, f, up, look = _load_path(path)
-        return v, f, up, str(path), look
+        v, f, up, look, unit = _load_path(path)
+        return v, f, up, str(path), look, unit
     if isinstance(mesh_or_path, tuple) and len(mesh_or_path) == 2:
         v, f = mesh_or_path
-        return np.asarray(v), np.asarray(f), None, "in-memory mesh", None
+        return np.asarray(v), np.asarray(f), None, "in-memory mesh", None, None
     if hasattr(mesh_or_path, "verts") and hasattr(mesh_or_path, "faces"):  # autorig.io.mesh.Mesh
         return (np.asarray(mesh_or_path.verts), np.asarray(mesh_or_path.faces),
                 getattr(mesh_or_path, "up_axis", None), str(getattr(mesh_or_path, "source", "mesh")),
-                getattr(mesh_or_path, "look", None))
+                getattr(mesh_or_path, "look", None), getattr(mesh_or_path, "unit_meters", None))
     if hasattr(mesh_or_path, "vertices") and hasattr(mesh_or_path, "faces"):  # trimesh
-        return np.asarray(mesh_or_path.vertices), np.asarray(mesh_or_path.faces), None, "trimesh", None
+        return np.asarray(mesh_or_path.vertices), np.asarray(mesh_or_path.faces), None, "trimesh", None, None
     raise InputError(f"cannot rig an object of type {type(mesh_or_path).__name__}")
 
 
@@ -900,7 +914,8 @@ def _load_path(path: Path):
             UnicodeDecodeError, EOFError, MemoryError) as e:
         # Third-party readers signal corrupt files in many ways; all mean "unreadable".
         raise UnreadableInputError(f"{name}: cannot read the file ({type(e).__name__}: {_short(e)})") from None
-    return np.asarray(mesh.verts), np.asarray(mesh.faces), getattr(mesh, "up_axis", None), getattr(mesh, "look", None)
+    return (np.asarray(mesh.verts), np.asarray(mesh.faces), getattr(mesh, "up_axis", None), getattr(mesh, "look", None),
+            getattr(mesh, "unit_meters", None))
 
 
 def _looks_binary(path: Path, n: int = 4096) -> bool:

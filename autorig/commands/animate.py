@@ -94,7 +94,7 @@ def _load_rig(path: Path):
     missing = [n for n in c22.missing]
     if len(missing) > 6 or "Hips" in missing:
         raise InputError(f"{path}: the rig does not map onto the 22-joint skeleton (missing {', '.join(missing)})")
-    return c22
+    return c22, float(getattr(rig, "unit_meters", 1.0) or 1.0)
 
 
 def animate(rigged, motion, output, preview=None, n_preview: int = 8, start: int = 0, end: int | None = None,
@@ -109,7 +109,7 @@ def animate(rigged, motion, output, preview=None, n_preview: int = 8, start: int
     warnings: list[str] = []
     rigged, motion, output = Path(rigged), Path(motion), Path(output)
     t0 = time.perf_counter()
-    c22 = _load_rig(rigged)
+    c22, unit = _load_rig(rigged)
     t["load rig"] = time.perf_counter() - t0
     if c22.missing:
         warnings.append(f"the rig has no {', '.join(c22.missing)}; those joints follow their parents")
@@ -138,15 +138,16 @@ def animate(rigged, motion, output, preview=None, n_preview: int = 8, start: int
     t0 = time.perf_counter()
     from autorig.io.gltf import write_rigged_glb
 
+    # glTF is in metres: a centimetre rig is written scaled in its data (as `autorig rig` does).
     anim = {"name": clip_name or motion.stem, "times": np.arange(len(frames)) / fps,
-            "local_rot": rm.local_rot, "root_pos": rm.root_pos}
+            "local_rot": rm.local_rot, "root_pos": rm.root_pos * unit}
     from autorig.io.look_readers import look_of_rig
 
     # A rig whose file shows its T-pose (autorig rig's rigged.glb) keeps its look.
     look = look_of_rig(rigged, c22.rest_verts)
     normals = [p.normals for p in look.primitives] if look is not None else None
     with atomic_output_file(output) as tmp:
-        write_rigged_glb(tmp, c22.rest_verts, c22.faces, c22.weights, rest, animations=[anim], look=look,
+        write_rigged_glb(tmp, c22.rest_verts * unit, c22.faces, c22.weights, rest * unit, animations=[anim], look=look,
                          normals=normals if normals and all(n is not None for n in normals) else None)
     t["write glb"] = time.perf_counter() - t0
     written = [str(output)]

@@ -99,6 +99,9 @@ def describe(path: str | Path, user_map: dict | None = None) -> dict:
 
     mesh = load_mesh(path)
     out.update({"kind": "mesh", **_mesh_part(mesh.verts, mesh.faces, mesh.up_axis)})
+    # What `autorig rig` does with the unit: glTF outputs are scaled to metres.
+    out["unit_meters"] = mesh.unit_meters
+    out["gltf_scale"] = float(mesh.unit_meters) if mesh.unit_meters else 1.0
     if suffix in (".fbx", ".glb", ".gltf"):
         from autorig.io.character import load_rigged
 
@@ -125,6 +128,9 @@ def describe(path: str | Path, user_map: dict | None = None) -> dict:
                        "duration_s": (c.num_frames - 1) / c.fps if c.fps else 0.0} for c in rig.clips],
         }
     return out
+
+
+_UNIT_NAMES = {1.0: "metre", 0.01: "centimetre", 0.001: "millimetre", 0.0254: "inch", 0.3048: "foot"}
 
 
 def _fmt_vec(v) -> str:
@@ -165,6 +171,11 @@ def print_report(info: dict, w=None) -> None:
     print(f"bounding box: min {_fmt_vec(info['bbox_min'])} max {_fmt_vec(info['bbox_max'])} "
           f"size {_fmt_vec(info['bbox_size'])}", file=w)
     print(f"up axis: {info['up_axis']} (from the file); guessed from the shape: {info['up_axis_guess']}", file=w)
+    if "unit_meters" in info:
+        u = info["unit_meters"]
+        unit = (f"{_UNIT_NAMES.get(round(u, 9), f'{u:.6g} m')} ({u:.6g} m per unit)" if u else
+                "not stated by the format (taken as metres)")
+        print(f"unit: {unit}; glTF outputs scaled by {info['gltf_scale']:.6g} to metres", file=w)
     rig = info.get("rig")
     if rig is None:
         if info["format"] in ("FBX", "GLB", "GLTF"):

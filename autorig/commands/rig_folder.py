@@ -111,10 +111,15 @@ def write_glb(result, path: Path) -> None:
     from autorig.io.gltf import write_rigged_glb
     from autorig.io.materials import look_normals
 
+    # glTF's unit is the metre: a centimetre FBX's rig is scaled in its data (vertices,
+    # joints, root motion), not by a root-node scale, so that every glTF reader (three.js,
+    # Blender's importer, ours) gets metres with identity object transforms.
+    s = getattr(result, "gltf_scale", 1.0)
+    anim = input_pose_animation(result)
+    anim["root_pos"] = anim["root_pos"] * s
     # The input's primitives, UVs, colours, materials and textures (result.look) are kept.
-    write_rigged_glb(path, result.unposed_verts, result.faces, result.weights, result.bind_joints,
-                     animations=[input_pose_animation(result)], look=getattr(result, "look", None),
-                     normals=look_normals(result))
+    write_rigged_glb(path, result.unposed_verts * s, result.faces, result.weights, result.bind_joints * s,
+                     animations=[anim], look=getattr(result, "look", None), normals=look_normals(result))
 
 
 def write_fbx(result, path: Path) -> None:
@@ -192,6 +197,9 @@ def build_report(result, written: list[str], export_times: dict, pipe=None, give
         "input_path": str(Path(result.source).resolve()) if result.source and Path(result.source).is_file() else None,
         "mesh": asdict(result.stats),
         "output_frame": "file units, Y up (x_out = up_axis_rotation @ x_file)",
+        # glTF outputs are in metres: their positions are the output frame's times gltf_scale.
+        "source_unit_meters": getattr(result, "unit_meters", None),
+        "gltf_scale": getattr(result, "gltf_scale", 1.0),
         "up_axis_rotation": np.asarray(result.normalization.rotation).tolist(),
         "normalization": result.normalization.to_dict(),
         "bind_height": result.height,

@@ -22,7 +22,8 @@ DEFAULT_SAMPLER = {"magFilter": 9729, "minFilter": 9987, "wrapS": 10497, "wrapT"
 
 
 def read_with_look(path: Path, suffix: str):
-    """``(verts, faces, up_axis, look)`` for the formats that carry a look, else None."""
+    """``(verts, faces, up_axis, look, unit_meters)`` for the formats that carry a look,
+    else None (``unit_meters``: metres per file unit, None where the format has none)."""
     if suffix in (".glb", ".gltf"):
         from autorig.io.scene_mesh import read_gltf_scene
 
@@ -37,11 +38,12 @@ def read_with_look(path: Path, suffix: str):
         except (KeyError, IndexError, TypeError, ValueError, AttributeError, OverflowError, struct.error) as e:
             # A malformed document (bad indices, wrong types, short buffers): unreadable.
             raise InputError(f"{path}: cannot read {kind} ({type(e).__name__}: {e})") from None
-        return v, f, "Y", look  # glTF is Y-up by spec
+        return v, f, "Y", look, 1.0  # glTF is Y-up and in metres by spec
     if suffix == ".fbx":
         return read_fbx_with_look(path)
     if suffix == ".obj":
-        return read_obj_with_look(path)
+        got = read_obj_with_look(path)
+        return None if got is None else (*got, None)
     return None
 
 
@@ -164,7 +166,9 @@ def read_fbx_with_look(path: Path):
     if not verts:
         raise InputError(f"{path}: the file contains no mesh")
     look = Look(prims, materials, tables.textures, tables.images, warnings)
-    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"]), look
+    from autorig.io.mesh import _unit
+
+    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"]), look, _unit(d)
 
 
 # ----------------------------------------------------------------------------- OBJ
@@ -330,7 +334,7 @@ def look_of_rig(path: Path, rest_verts: np.ndarray) -> Look | None:
         return None
     if got is None:
         return None
-    v, _, _, look = got
+    v, _, _, look, _ = got
     rest = np.asarray(rest_verts, dtype=np.float64)
     if look is None or look.is_plain or v.shape != rest.shape:
         return None

@@ -31,6 +31,9 @@ class Mesh:
         source: the path it was read from.
         look: the primitives, UVs, colours, materials and textures over these vertices
             (:class:`autorig.io.materials.Look`), or None where the format has none.
+        unit_meters: metres per file unit as the file states it (glTF: 1, by the spec;
+            FBX: its UnitScaleFactor, 0.01 for centimetres), None where the format has no
+            unit (OBJ, PLY, STL, OFF).
     """
 
     verts: np.ndarray
@@ -38,6 +41,7 @@ class Mesh:
     up_axis: str = "unknown"
     source: str = ""
     look: object = None
+    unit_meters: float | None = None
 
     @property
     def num_vertices(self) -> int:
@@ -151,7 +155,7 @@ def _load_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
     return verts, faces, up
 
 
-def _load_fbx(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
+def _load_fbx(path: Path) -> tuple[np.ndarray, np.ndarray, str, float]:
     from autorig.io.fbx import read_fbx_scene
 
     d = read_fbx_scene(path, anim=False)
@@ -167,7 +171,12 @@ def _load_fbx(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
         off += len(v)
     if not verts:
         raise InputError(f"{path}: the file contains no mesh")
-    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"])
+    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"]), _unit(d)
+
+
+def _unit(d) -> float | None:
+    u = float(d["unit_meters"]) if "unit_meters" in d else 0.0
+    return u if np.isfinite(u) and u > 0 else None
 
 
 def load_mesh(path: str | Path) -> Mesh:
@@ -196,15 +205,15 @@ def load_mesh(path: str | Path) -> Mesh:
     # applied), FBX and OBJ with their UVs, materials and textures.
     loaded = read_with_look(path, suffix)
     if loaded is not None:
-        verts, faces, up, look = loaded
+        verts, faces, up, look, unit = loaded
     elif suffix == ".fbx":
-        verts, faces, up = _load_fbx(path)
+        verts, faces, up, unit = _load_fbx(path)
         look = None
     else:
         verts, faces, up = _load_trimesh(path)
-        look = None
+        look, unit = None, None
     verts, faces = validate_mesh(verts, faces, str(path))
-    return Mesh(verts=verts, faces=faces, up_axis=up, source=str(path), look=look)
+    return Mesh(verts=verts, faces=faces, up_axis=up, source=str(path), look=look, unit_meters=unit)
 
 
 def connected_components(verts: np.ndarray, faces: np.ndarray, merge_tol: float = 0.0) -> int:
