@@ -334,16 +334,20 @@ def test_meshopt_file_decodes_exactly_as_meshoptimizer_does(meshopt_character):
 
 
 def test_meshopt_character_rigs_like_the_uncompressed_one(meshopt_character):
+    _compare_rigs(*meshopt_character[:2], bits=14)
+
+
+def _compare_rigs(plain, packed, bits: int):
+    """The compressed file's rig equals the plain one's within the quantization step."""
     from autorig.io.character import load_rigged
     from autorig.io.scene_mesh import read_gltf_scene
 
-    plain, packed, _ = meshopt_character
     a, b = load_rigged(plain), load_rigged(packed)
     assert a.joint_names == b.joint_names
     assert np.array_equal(a.parents, b.parents)
     h = a.height()
-    # 14-bit positions: one step is 1/16383 of the largest extent.
-    step = np.ptp(a.rest_verts, axis=0).max() / 16383
+    # bits-bit positions: one step is 1/(2^bits - 1) of the largest extent.
+    step = np.ptp(a.rest_verts, axis=0).max() / (2**bits - 1)
     # The vertex order may change (the encoder reorders for locality): match by position.
     from scipy.spatial import cKDTree
 
@@ -362,6 +366,180 @@ def test_meshopt_character_rigs_like_the_uncompressed_one(meshopt_character):
     clip_a, clip_b = a.clips[0], b.clips[0]
     assert clip_a.num_frames == clip_b.num_frames
     assert np.abs(clip_a.joint_pos - clip_b.joint_pos).max() <= 1e-3 * h  # 16-bit rotations
+
+
+def _draco_glb(verts: np.ndarray, faces: np.ndarray, bits: int = 14) -> bytes:
+    """A one-primitive GLB whose geometry is only Draco data, written by DracoPy's encoder
+    (Google's Draco), with accessors that hold no buffer view, as the extension specifies."""
+    import DracoPy
+
+    blob = DracoPy.encode(verts.astype(np.float32), faces.astype(np.uint32), quantization_bits=bits,
+                          preserve_order=True)
+    pos_id = next(a["unique_id"] for a in DracoPy.decode(blob).attributes if a["attribute_type"] == 0)
+    doc = {"asset": {"version": "2.0"}, "extensionsUsed": ["KHR_draco_mesh_compression"],
+           "extensionsRequired": ["KHR_draco_mesh_compression"],
+           "buffers": [{"byteLength": len(blob)}], "bufferViews": [{"buffer": 0, "byteLength": len(blob)}],
+           "accessors": [{"componentType": 5125, "count": int(faces.size), "type": "SCALAR"},
+                         {"componentType": 5126, "count": len(verts), "type": "VEC3",
+                          "min": verts.min(0).tolist(), "max": verts.max(0).tolist()}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 1}, "indices": 0, "extensions": {
+               "KHR_draco_mesh_compression": {"bufferView": 0, "attributes": {"POSITION": pos_id}}}}]}],
+           "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}]}
+    return _glb(doc, blob)
+
+
+def test_draco_primitive_from_dracopy_reads_within_the_quantization_step(tmp_path):
+    pytest.importorskip("DracoPy")
+    from autorig.io.mesh import load_mesh
+    from test_io_gltf import make_character
+
+    verts, faces, _, _ = make_character()
+    p = tmp_path / "draco.glb"
+    p.write_bytes(_draco_glb(verts, faces, bits=14))
+    m = load_mesh(p)
+    step = np.ptp(verts, axis=0).max() / (2**14 - 1)
+    assert np.array_equal(m.faces, faces)
+    assert np.abs(m.verts - verts).max() <= step
+    proc = subprocess.run([sys.executable, "-m", "autorig", "info", str(p)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert f"vertices: {len(verts)}" in proc.stdout and f"faces: {len(faces)}" in proc.stdout
+
+
+def test_corrupt_draco_data_is_unreadable_not_degenerate(tmp_path):
+    pytest.importorskip("DracoPy")
+    from test_io_gltf import make_character
+
+    verts, faces, _, _ = make_character()
+    data = bytearray(_draco_glb(verts, faces))
+    js_len = struct.unpack_from("<I", data, 12)[0]
+    body = 20 + js_len + 8
+    data[body + 8: body + 200] = bytes(192)  # wipe the Draco stream past its header
+    p = tmp_path / "broken.glb"
+    p.write_bytes(bytes(data))
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "autorig", "rig", str(p), "-o", str(out)], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 3, proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Draco" in proc.stderr and "degenerate" not in proc.stderr
+    assert not out.exists()
+
+
+@pytest.fixture(scope="module")
+def draco_character(meshopt_character, tmp_path_factory):
+    """The same hermetic character Draco-compressed by gltf-transform (Google's encoder)."""
+    exe = gltf_transform()
+    plain = meshopt_character[0]
+    d = tmp_path_factory.mktemp("draco")
+    packed = d / "draco.glb"
+    run_gltf_transform(exe, "draco", str(plain), str(packed))
+    decoded = d / "decoded.glb"
+    run_gltf_transform(exe, "copy", str(packed), str(decoded))
+    return plain, packed, decoded
+
+
+def test_draco_file_decodes_as_dracos_own_decoder_does(draco_character):
+    _, packed, decoded = draco_character
+    a = GltfDocument(packed)
+    assert "KHR_draco_mesh_compression" in a.j.get("extensionsRequired", [])
+    assert_same_accessors(a, GltfDocument(decoded))
+
+
+def test_draco_character_rigs_like_the_uncompressed_one(draco_character):
+    _compare_rigs(*draco_character[:2], bits=14)
+
+
+def _split_glb(data: bytes) -> tuple[dict, bytes]:
+    n = struct.unpack_from("<I", data, 12)[0]
+    js = json.loads(data[20: 20 + n])
+    m = struct.unpack_from("<I", data, 20 + n)[0]
+    return js, data[28 + n: 28 + n + m]
+
+
+def test_texture_transform_is_kept_and_ktx2_textures_dropped_with_a_warning(tmp_path):
+    from _look_fixtures import textured_parts, write_textured_gltf
+
+    from autorig.io.gltf import write_rigged_glb
+    from autorig.io.scene_mesh import read_gltf_scene
+
+    parts, materials, images, c = textured_parts()
+    src = write_textured_gltf(tmp_path / "look.glb", parts, materials, images)
+    doc, blob = _split_glb(src.read_bytes())
+    transform = {"offset": [0.5, 0.0], "scale": [0.5, 1.0], "rotation": 0.25}
+    tex_mats = [m for m in doc["materials"] if "baseColorTexture" in m.get("pbrMetallicRoughness", {})]
+    tex_mats[0]["pbrMetallicRoughness"]["baseColorTexture"]["extensions"] = {"KHR_texture_transform": transform}
+    # A KTX2 texture (only the KTX2 magic and a header's worth of bytes: nothing decodes it here).
+    ktx = b"\xabKTX 20\xbb\r\n\x1a\n" + bytes(68)
+    blob += b"\0" * (-len(blob) % 4)
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(ktx)})
+    blob += ktx
+    doc["buffers"][0]["byteLength"] = len(blob)
+    doc["images"].append({"bufferView": len(doc["bufferViews"]) - 1, "mimeType": "image/ktx2", "name": "rough"})
+    doc["textures"].append({"name": "rough_tex", "extensions": {"KHR_texture_basisu": {"source": len(doc["images"]) - 1}}})
+    doc["materials"][-1]["occlusionTexture"] = {"index": len(doc["textures"]) - 1}
+    doc["extensionsUsed"] = ["KHR_texture_transform", "KHR_texture_basisu"]
+    doc["extensionsRequired"] = ["KHR_texture_basisu"]
+    p = tmp_path / "ext.glb"
+    p.write_bytes(_glb(doc, blob))
+    verts, faces, look = read_gltf_scene(p)
+    assert [w for w in look.warnings if "KHR_texture_basisu" in w and "rough_tex" in w]
+    assert all(m.occlusion_texture is None for m in look.materials)
+    kept = [m.base_color_texture for m in look.materials if m.base_color_texture is not None]
+    assert any(t.extensions == {"KHR_texture_transform": transform} for t in kept)
+    out = tmp_path / "rigged.glb"
+    w = np.zeros((len(verts), 22))
+    w[:, 0] = 1.0
+    write_rigged_glb(out, verts, faces, w, c.joints, look=look)
+    od, _ = _split_glb(out.read_bytes())
+    assert "KHR_texture_transform" in od.get("extensionsUsed", [])
+    assert "KHR_texture_basisu" not in json.dumps(od)
+    assert any(m.get("pbrMetallicRoughness", {}).get("baseColorTexture", {}).get("extensions") ==
+               {"KHR_texture_transform": transform} for m in od["materials"])
+
+
+def test_webp_texture_reads_and_is_written_as_png(tmp_path):
+    import io
+
+    from PIL import Image as PILImage, features
+    from _look_fixtures import textured_parts, write_textured_gltf
+
+    from autorig.io.gltf import write_rigged_glb
+    from autorig.io.scene_mesh import read_gltf_scene
+
+    if not features.check("webp"):
+        pytest.skip("this Pillow has no WebP codec")
+    parts, materials, images, c = textured_parts()
+    src = write_textured_gltf(tmp_path / "look.glb", parts, materials, images)
+    doc, blob = _split_glb(src.read_bytes())
+    pixels = np.asarray(PILImage.open(io.BytesIO(images[0][0])).convert("RGB"))
+    buf = io.BytesIO()
+    PILImage.fromarray(pixels).save(buf, format="WEBP", lossless=True)
+    webp = buf.getvalue()
+    blob += b"\0" * (-len(blob) % 4)
+    doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(webp)})
+    blob += webp
+    doc["buffers"][0]["byteLength"] = len(blob)
+    doc["images"][0] = {"bufferView": len(doc["bufferViews"]) - 1, "mimeType": "image/webp", "name": "shirt"}
+    for t in doc["textures"]:
+        if t.get("source") == 0:  # as gltf-transform writes it: the WebP source only in the extension
+            del t["source"]
+            t["extensions"] = {"EXT_texture_webp": {"source": 0}}
+    doc["extensionsUsed"] = doc["extensionsRequired"] = ["EXT_texture_webp"]
+    p = tmp_path / "webp.glb"
+    p.write_bytes(_glb(doc, blob))
+    verts, faces, look = read_gltf_scene(p)
+    assert not look.warnings
+    assert look.images[0].mime == "image/webp" and look.images[0].data == webp
+    assert any(m.base_color_texture is not None for m in look.materials)
+    out = tmp_path / "rigged.glb"
+    w = np.zeros((len(verts), 22))
+    w[:, 0] = 1.0
+    write_rigged_glb(out, verts, faces, w, c.joints, look=look)
+    written = GltfDocument(out)
+    img = written.j["images"][0]
+    assert img["mimeType"] == "image/png" and "EXT_texture_webp" not in json.dumps(written.j)
+    got = np.asarray(PILImage.open(io.BytesIO(written.image_bytes(img))).convert("RGB"))
+    assert np.array_equal(got, pixels)
 
 
 # ------------------------------------------------------------------ the VALID avatars
