@@ -97,3 +97,22 @@ def test_a_clip_added_by_animate_plays_in_blender(rigged, tmp_path):
     h = float(np.ptp(result.unposed_verts[:, 1]))
     assert np.linalg.norm(a - b, axis=1).max() > 0.05 * h  # the clip moves the mesh
     assert 0.6 * h < np.ptp(b[:, 1]) < 1.4 * h  # and keeps it a character of its size
+
+
+def test_centimetre_fbx_rig_is_metres_tall_in_blender(tmp_path, shared_data):
+    """AnimatedWoman.fbx states centimetres (UnitScaleFactor 1): its rigged.glb, imported
+    by Blender's glTF importer, stands in metres, on the input as Blender places it."""
+    from autorig.commands.rig import rig_to_folder
+    from autorig.io.fbx_export import inspect_in_blender
+    from autorig.pipeline import Pipeline
+
+    src = shared_data / "characters" / "mixamo_named" / "AnimatedWoman.fbx"
+    result, _, report = rig_to_folder(src, tmp_path / "out", formats=["glb", "json"],
+                                      pipeline=Pipeline(weights=None, threads=1))
+    assert report["source_unit_meters"] == pytest.approx(0.01) and report["gltf_scale"] == pytest.approx(0.01)
+    info = inspect_in_blender(tmp_path / "out" / "rigged.glb", frames=[0.0], action="input_pose")
+    deformed = np.asarray(info["deformed"][0])
+    metres = result.input_verts * 0.01
+    h = float(np.ptp(metres[:, 1]))
+    assert np.ptp(deformed[:, 1]) == pytest.approx(h, rel=0.01)
+    assert hausdorff(deformed, metres) < 0.01 * h

@@ -389,7 +389,6 @@ def _draco_glb(verts: np.ndarray, faces: np.ndarray, bits: int = 14) -> bytes:
 
 
 def test_draco_primitive_from_dracopy_reads_within_the_quantization_step(tmp_path):
-    pytest.importorskip("DracoPy")
     from autorig.io.mesh import load_mesh
     from test_io_gltf import make_character
 
@@ -407,7 +406,6 @@ def test_draco_primitive_from_dracopy_reads_within_the_quantization_step(tmp_pat
 
 
 def test_corrupt_draco_data_is_unreadable_not_degenerate(tmp_path):
-    pytest.importorskip("DracoPy")
     from test_io_gltf import make_character
 
     verts, faces, _, _ = make_character()

@@ -102,8 +102,9 @@ def check_look_survives(src: Path, out: Path, result) -> None:
             assert "COLOR_0" not in a
         if p_in.material is not None:
             assert doc.j["materials"][p_out["material"]]["name"] == (look_in.materials[p_in.material].name or "material")
-        # Positions are the rig's T-pose rows of this primitive's vertices.
-        np.testing.assert_allclose(doc.accessor(a["POSITION"]), result.unposed_verts[p_in.verts_index], atol=1e-4)
+        # Positions are the rig's T-pose rows of this primitive's vertices, in metres.
+        np.testing.assert_allclose(doc.accessor(a["POSITION"]),
+                                   result.unposed_verts[p_in.verts_index] * result.gltf_scale, atol=1e-4)
         n = doc.accessor(a["NORMAL"])
         np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
         np.testing.assert_array_equal(doc.accessor(p_out["indices"]).reshape(-1, 3), p_in.faces)

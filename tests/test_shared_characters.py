@@ -2,9 +2,15 @@
 
 One test per file (skipped without ``../shared``), asserting:
 
-* the bind height (the bind-pose mesh, from the skin's bind matrices) is within 5% of
-  the mesh height as the file's node transforms place the same meshes without skinning
-  (the 100x node scales of some GLBs broke exactly this);
+* the bind height of the skinned meshes (from the skin's bind matrices) is within 5% of
+  their height as the file's node transforms place them without skinning (the 100x node
+  scales of some GLBs broke exactly this). Rigid parts are left out of this comparison:
+  the nodes place them in the pose the nodes rest in, which is not the bind pose when a
+  file rests in an animation pose (the space kit's pistols hang from lowered hands and
+  make that mesh 12% taller). Files whose skinned positions are quantized integers
+  (KHR_mesh_quantization: the quantizer moves the dequantization into the inverse bind
+  matrices, so the nodes alone place a 2 cm cube) are compared with the mesh as glTF's
+  skinning formula draws it instead (:func:`autorig.io.scene_mesh.read_gltf_scene`);
 * every joint, placed by a rule or not, lies inside the volume or within one voxel of
   it, on the SDF the dataset builder computes (network-frame normalisation, the CPU
   profile's grid resolution);
@@ -45,7 +51,39 @@ RIG_JOINTS_OUTSIDE: dict[str, set[str]] = {
     "quaternius_fruit_characters/Banana.fbx": {"LeftToeBase", "RightToeBase"},
     # Knee bones just in front of the knees (1.16, 1.24 voxels).
     "quaternius_rig/Cowboy.fbx": {"LeftLeg", "RightLeg"},
+    # The Rangers are outfit parts only: a hood with no head inside, so the Head bone
+    # sits in the hood's empty interior (1.38, 1.6 voxels).
+    "quaternius_modular_outfits_fantasy/Female_Ranger.gltf": {"Head"},
+    "quaternius_modular_outfits_fantasy/Male_Ranger.gltf": {"Head"},
+    # The pirate Skeleton's body is bones: the Hips and clavicle bones lie between them
+    # (1.63, 2.93, 2.93 voxels).
+    "quaternius_pirate_kit/Characters_Skeleton.gltf": {"Hips", "LeftShoulder", "RightShoulder"},
+    # The RPG Wizard is a robe and sleeves with a face, hands and shoes: no body inside.
+    # The shell's hollow is outside the volume, and so is every bone in it (1.0 to 4.5
+    # voxels from the cloth).
+    "quaternius_rpg_characters/Wizard.glb": {"Hips", "Spine", "Spine2", "Neck", "LeftShoulder", "LeftArm",
+                                             "LeftForeArm", "RightShoulder", "RightArm", "RightForeArm",
+                                             "LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg"},
 }
+
+#: Placed joints more than a voxel outside the mesh, with the reason: the Wizard's Spine1,
+#: halfway between its Spine and Spine2 (two spine segments), lies in the robe's hollow
+#: with them (4 voxels from the cloth; see RIG_JOINTS_OUTSIDE).
+PLACED_JOINTS_OUTSIDE: dict[str, set[str]] = {
+    "quaternius_rpg_characters/Wizard.glb": {"Spine1"},
+}
+
+
+def _quantized_skin(path) -> bool:
+    """Whether a glTF stores a skinned mesh's positions as integers (KHR_mesh_quantization)."""
+    if path.suffix.lower() not in (".glb", ".gltf"):
+        return False
+    from autorig.io.gltf_doc import GltfDocument
+
+    d = GltfDocument(path)
+    return any(d.j["accessors"][p["attributes"]["POSITION"]]["componentType"] != 5126
+               for n in d.j.get("nodes", []) if "mesh" in n and "skin" in n
+               for p in d.j["meshes"][n["mesh"]]["primitives"] if "POSITION" in p.get("attributes", {}))
 
 
 def _surface_distance(verts: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -66,8 +104,10 @@ def _sdf_resolution() -> int:
 
 
 def test_every_shared_file_is_listed(shared_data):
-    """The parametrised list is the folder's content (56 files: 17 older FBX, 39 added)."""
-    assert len(_FILES) == 56
+    """The parametrised list is the folder's content (186 files: 17 older FBX, 39 added
+    second, then 130 in 12 more folders, the 42 compressed VALID avatars among them)."""
+    assert len(_FILES) == 186
+    assert sum(f.startswith("valid_avatars/") for f in _FILES) == 42
 
 
 @pytest.mark.parametrize("rel", _FILES or ["(no ../shared)"])
@@ -83,8 +123,17 @@ def test_shared_character_loads(shared_data, rel):
     path = shared_data / "characters" / rel
     rc = load_rigged(path, anim=False)
     up = "XYZ".index(rc.up_axis.lstrip("+-")) if rc.up_axis.lstrip("+-") in ("X", "Y", "Z") else 1
-    mesh_height = float(np.ptp(rc.scene_verts[:, up]))
-    bind_height = rc.height()
+    n = rc.skinned_vertices
+    assert 0 < n <= len(rc.rest_verts)
+    bind_height = float(np.ptp(rc.rest_verts[:n, up]))
+    if _quantized_skin(path):
+        from autorig.io.scene_mesh import read_gltf_scene
+
+        drawn, _, _ = read_gltf_scene(path)
+        mesh_height = float(np.ptp(drawn[:, up]))  # every mesh, as a viewer draws the rest pose
+        bind_height = rc.height()
+    else:
+        mesh_height = float(np.ptp(rc.scene_verts[:n, up]))
     assert abs(bind_height / mesh_height - 1.0) < 0.05, (rel, bind_height, mesh_height)
 
     c = load_rigged_character(path)
@@ -108,7 +157,8 @@ def test_shared_character_loads(shared_data, rel):
     d = np.where(sdf.sample(jn) < 0, 0.0, _surface_distance(vn, c.faces, jn)) / vox
     far = {JOINT_NAMES[j]: round(float(d[j]), 2) for j in np.flatnonzero(d > 1.0)}
     placed_far = {n: v for n, v in far.items() if c.placed[JOINT_NAMES.index(n)]}
-    assert not placed_far, (rel, "placed joints outside the volume, in voxels:", placed_far)
+    assert set(placed_far) == PLACED_JOINTS_OUTSIDE.get(rel, set()), \
+        (rel, "placed joints outside the volume, in voxels:", placed_far)
     rig_far = {n: v for n, v in far.items() if n not in placed_far}
     assert set(rig_far) == RIG_JOINTS_OUTSIDE.get(rel, set()), (rel, "file joints outside the volume, in voxels:", rig_far)
 
@@ -218,3 +268,21 @@ def test_skin_on_a_second_root_bone_follows_the_head(shared_data, name):
     # nothing above the shoulders is skinned to the Hips any more
     high = c.rest_verts[:, 1] > c.rest_joints[JOINT_INDEX["Neck"], 1]
     assert high.sum() > 30 and c.weights[high, JOINT_INDEX["Hips"]].max() < 1e-6
+
+
+_AVATARS = [f for f in _FILES if f.startswith("valid_avatars/")]
+
+
+@pytest.mark.parametrize("rel", _AVATARS or ["(no ../shared)"])
+def test_valid_avatar_in_autorig_info(shared_data, rel):
+    """Each VALID avatar (EXT_meshopt_compression, KHR_mesh_quantization, EXT_texture_webp,
+    all required) reads in ``autorig info`` as a rigged character with all 22 joints, its
+    mesh (the viewer's drawing, from the mesh reader) the same as the rig's bind mesh."""
+    from autorig.commands.info import describe
+
+    d = describe(shared_data / "characters" / rel)
+    assert d["kind"] == "rigged" and d["unit_meters"] == 1.0
+    assert len(d["rig"]["matched"]) == 22 and not d["rig"]["missing"]
+    assert d["rig"]["skinned_vertices"] == d["vertices"] > 30000
+    assert 1.5 < d["rig"]["bind_height"] < 1.95  # realistic adults, in metres
+    assert abs(d["bbox_size"][1] / d["rig"]["bind_height"] - 1) < 1e-3  # the files rest in their bind pose

@@ -84,6 +84,7 @@ def _load_fbx_rigged(path: Path, anim: bool = True) -> RiggedCharacter:
 
     verts, posed, scene, faces, weights = [], [], [], [], []
     kept, dropped, rigid, unweighted, off = [], [], [], 0, 0
+    n_skinned = 0
     insts = [k for k in range(ninst) if len(d[f"inst{k}_faces"]) and len(d[f"inst{k}_verts"])]
     # Skinned instances first: which joints deform decides the unskinned ones (UNSKINNED_RULE).
     skinned = [k for k in insts if f"inst{k}_cl_bone" in d]
@@ -128,6 +129,8 @@ def _load_fbx_rigged(path: Path, anim: bool = True) -> RiggedCharacter:
             W[zero, fallback] = 1.0
             unweighted += int(zero.sum())
         g2w = d[pre + "g2w"]
+        if pre + "cl_bone" in d:
+            n_skinned += len(v)
         verts.append(rest)
         posed.append(d[pre + "posed"])
         scene.append(v @ g2w[:3, :3].T + g2w[:3, 3])
@@ -143,7 +146,7 @@ def _load_fbx_rigged(path: Path, anim: bool = True) -> RiggedCharacter:
         joint_names=[names[n] for n in joint_nodes], parents=parents, bind_matrices=bind,
         weights=np.concatenate(weights), up_axis=str(d["up_axis"]), unit_meters=float(d["unit_meters"]),
         source=str(path), unweighted=unweighted, dropped_meshes=dropped, rigid_meshes=rigid,
-        scene_verts=np.concatenate(scene), _instances=kept,
+        scene_verts=np.concatenate(scene), skinned_vertices=n_skinned, _instances=kept,
     )
     if anim:
         fps = float(d["fps"])

@@ -146,6 +146,8 @@ class RiggedCharacter:
             nearest joint).
         dropped_meshes: unskinned meshes left out of the character (:data:`UNSKINNED_RULE`).
         rigid_meshes: unskinned meshes kept as rigid parts of a deforming joint (weight 1).
+        skinned_vertices: how many of the vertices, first in order, come from skinned
+            meshes; the rest are the rigid parts' (None when unknown).
         scene_verts: (V, 3) the same vertices placed by the file's node transforms alone,
             without skinning (what a viewer that ignores skins shows; None when unknown).
             An independent check on the bind frame: its extent matches ``rest_verts``'s
@@ -167,6 +169,7 @@ class RiggedCharacter:
     dropped_meshes: list[str] = field(default_factory=list)
     rigid_meshes: list[str] = field(default_factory=list)
     scene_verts: np.ndarray | None = None
+    skinned_vertices: int | None = None
     _instances: list[int] = field(default_factory=list, repr=False)
 
     @property

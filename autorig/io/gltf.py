@@ -478,6 +478,7 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
             off += len(v)
     if not verts:
         raise InputError(f"{path}: no skinned triangle mesh in the file")
+    n_skinned = off
     names = [str(nodes[n].get("name", f"joint{k}")) for k, n in enumerate(joint_nodes)]
     deforms = body_joints(names, parents, np.concatenate(weights).sum(axis=0))
 
@@ -518,6 +519,7 @@ def read_rigged_gltf(path: str | Path, anim: bool = True):
         rest_verts=rest, faces=Fall, posed_verts=posed, joint_names=names, parents=parents,
         bind_matrices=bind, weights=Wall, up_axis="Y", unit_meters=1.0, source=str(path),
         unweighted=unweighted, dropped_meshes=dropped, rigid_meshes=rigid, scene_verts=np.concatenate(scene),
+        skinned_vertices=n_skinned,
     )
     if anim:
         for ai, a in enumerate(j.get("animations", [])):

@@ -28,6 +28,7 @@ it never surfaces later as a misleading "degenerate mesh").
 from __future__ import annotations
 
 import base64
+import hashlib
 import json
 import struct
 from pathlib import Path
@@ -54,6 +55,14 @@ READABLE_REQUIRED = frozenset({
     "KHR_materials_unlit",
     "KHR_materials_emissive_strength",
 })
+
+
+#: Decoded meshopt views of the last files read, keyed by a hash of the file: the mesh
+#: reader and the rig reader open the same file one after the other (``autorig info``,
+#: the dataset builder), and decoding is most of their reading time on a compressed GLB.
+#: Values are immutable bytes, so sharing them between documents is safe.
+_DECODED: dict[bytes, dict[int, bytes]] = {}
+_DECODED_FILES = 2
 
 
 class UnsupportedExtensionError(InputError):
@@ -134,6 +143,17 @@ class GltfDocument:
                         continue
                     raise InputError(f"{path}: missing buffer file {side.name}")
                 self.buffers.append(side.read_bytes())
+        key = None
+        if "EXT_meshopt_compression" in (self.j.get("extensionsUsed") or []):
+            h = hashlib.blake2b(raw, digest_size=16)
+            for b in self.buffers:  # sidecar .bin files are part of the document
+                h.update(b or b"")
+            key = h.digest()
+        if key is not None and key not in _DECODED:
+            while len(_DECODED) >= _DECODED_FILES:
+                _DECODED.pop(next(iter(_DECODED)))
+            _DECODED[key] = {}
+        self._meshopt_views: dict[int, bytes] = _DECODED[key] if key is not None else {}
         self._views: dict[int, bytes] = {}
         #: accessor -> the Draco primitive that defines it (mesh, primitive)
         self._draco_of: dict[int, tuple[int, int]] = {}
@@ -157,7 +177,9 @@ class GltfDocument:
         if i not in self._views:
             v = self.j["bufferViews"][i]
             ext = (v.get("extensions") or {}).get("EXT_meshopt_compression")
-            if ext is not None:
+            if ext is not None and i in self._meshopt_views:
+                out = self._meshopt_views[i]
+            elif ext is not None:
                 from autorig.io.meshopt_decode import decode_buffer_view
 
                 src = self._buffer(int(ext["buffer"]))
@@ -169,6 +191,7 @@ class GltfDocument:
                 if len(out) != int(v["byteLength"]):
                     raise InputError(f"{self.path}: buffer view {i}: decodes to {len(out)} bytes, "
                                      f"byteLength says {v['byteLength']}")
+                self._meshopt_views[i] = out
             else:
                 src = self._buffer(int(v["buffer"]))
                 off = int(v.get("byteOffset", 0))
