@@ -66,3 +66,10 @@ def evaluate_fbx_posed(path: str | Path, queries: list[tuple[int, float]]) -> li
         pre = f"q{qi}_"
         res.append({k[len(pre):]: v for k, v in data.items() if k.startswith(pre)})
     return res
+
+
+def unit_meters(scene: dict) -> float | None:
+    """Metres per unit that a :func:`read_fbx_scene` result states (its UnitScaleFactor);
+    None when it states none usable."""
+    u = float(scene["unit_meters"]) if "unit_meters" in scene else 0.0
+    return u if u == u and 0 < u < float("inf") else None

@@ -166,9 +166,9 @@ def read_fbx_with_look(path: Path):
     if not verts:
         raise InputError(f"{path}: the file contains no mesh")
     look = Look(prims, materials, tables.textures, tables.images, warnings)
-    from autorig.io.mesh import _unit
+    from autorig.io.fbx import unit_meters
 
-    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"]), look, _unit(d)
+    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"]), look, unit_meters(d)
 
 
 # ----------------------------------------------------------------------------- OBJ

@@ -156,7 +156,7 @@ def _load_trimesh(path: Path) -> tuple[np.ndarray, np.ndarray, str]:
 
 
 def _load_fbx(path: Path) -> tuple[np.ndarray, np.ndarray, str, float]:
-    from autorig.io.fbx import read_fbx_scene
+    from autorig.io.fbx import read_fbx_scene, unit_meters
 
     d = read_fbx_scene(path, anim=False)
     n = int(d["num_instances"])
@@ -171,12 +171,7 @@ def _load_fbx(path: Path) -> tuple[np.ndarray, np.ndarray, str, float]:
         off += len(v)
     if not verts:
         raise InputError(f"{path}: the file contains no mesh")
-    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"]), _unit(d)
-
-
-def _unit(d) -> float | None:
-    u = float(d["unit_meters"]) if "unit_meters" in d else 0.0
-    return u if np.isfinite(u) and u > 0 else None
+    return np.concatenate(verts), np.concatenate(faces), str(d["up_axis"]), unit_meters(d)
 
 
 def load_mesh(path: str | Path) -> Mesh:
