@@ -13,6 +13,8 @@ then times, alternating the two, best of ``--repeat``:
 * ``load_rigged``: the rigged-character reader (``autorig.io.character.load_rigged``,
   no animation), as the training data's builder calls it.
 
+The cache of decoded views (``autorig.io.gltf_doc``) is cleared before every timed call.
+
 Prints one line per file and the totals with the compressed / plain ratio.
 """
 from __future__ import annotations
@@ -69,8 +71,11 @@ def load(path: Path) -> int:
 
 
 def best(fn, path: Path, repeat: int) -> float:
+    from autorig.io import gltf_doc
+
     ts = []
     for _ in range(repeat):
+        gltf_doc._DECODED.clear()  # time the decoder, not the cache of decoded views
         t0 = time.perf_counter()
         fn(path)
         ts.append(time.perf_counter() - t0)
