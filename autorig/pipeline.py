@@ -40,7 +40,7 @@ import numpy as np
 
 from autorig.errors import InputError
 from autorig.geometry.mesh_ops import weld
-from autorig.skeleton import BONES, JOINT_INDEX, JOINT_NAMES, PARENTS, SYMMETRIC_PAIRS
+from autorig.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 
 # ----------------------------------------------------------------------------------
 # Errors and exit codes
@@ -101,6 +101,7 @@ EXIT_CODES: dict[int, str] = {
     7: "point cloud: vertices but no faces",
     8: "mesh too thin to voxelise (encloses no volume)",
     9: "bad --joints file: unknown name, NaN, a joint given twice, or far outside the mesh",
+    10: "with --strict: the rig was written but its self-check verdict is failed",
 }
 
 #: Extensions the mesh loader reads.
@@ -189,6 +190,8 @@ class Joints:
     confidence: np.ndarray
     given: np.ndarray | None = None
     automatic: np.ndarray | None = None
+    #: the test-time views one by one (:class:`ViewReadout`, for the self-check), or None
+    readout: object = None
 
 
 @dataclass
@@ -297,6 +300,13 @@ class RigResult:
         """The factor the glTF output's positions get so that they are in metres (1 when
         the input's unit is unknown: such files are taken as metres)."""
         return float(self.unit_meters) if self.unit_meters else 1.0
+    #: the self-check of the rig (:class:`autorig.selfcheck.stage.SelfCheck`), or None when off
+    selfcheck: object = None
+
+    @property
+    def verdict(self) -> str | None:
+        """``good``, ``check`` or ``failed`` (:mod:`autorig.selfcheck`), or None without a self-check."""
+        return None if self.selfcheck is None else self.selfcheck.verdict.verdict
 
     @property
     def local_rot(self) -> np.ndarray:
@@ -534,8 +544,16 @@ class Pipeline:
 
     def __init__(self, weights: str | Path | None = None, device: str = "cpu", max_vertices: int = 8000,
                  resolution: int | None = None, threads: int | None = None, overlap: bool = True,
-                 reuse_mesh: bool = False):
+                 reuse_mesh: bool = False, self_check: bool = True, repair_weights: bool = True,
+                 second_try: bool = True, second_try_candidates=None, selfcheck_rules=None):
         self.weights = weights
+        self.self_check = bool(self_check)
+        self.repair_weights = bool(repair_weights)
+        self.second_try = bool(second_try)
+        from autorig.selfcheck.stage import CANDIDATES
+
+        self.second_try_candidates = tuple(CANDIDATES if second_try_candidates is None else second_try_candidates)
+        self._rules = selfcheck_rules
         self.reuse_mesh = bool(reuse_mesh)
         # reuse_mesh: {"key", "prep": PreparedMesh, "sdf": SDFStage, and the joint-independent
         # helpers run() computes from them ("tables", "transfer", "readout")}
@@ -659,11 +677,12 @@ class Pipeline:
         (:meth:`given_joints`): kept exactly, the others decoded around them."""
         if given is not None:
             return self.given_joints(sdf, given, pool)
-        if pool is not None and isinstance(self.models, Models):
-            pos, conf = self.models.predict_joints(sdf.sdf, pool=pool)
+        readout = None
+        if isinstance(self.models, Models):
+            pos, conf, readout = self.models.predict_joints(sdf.sdf, pool=pool, views=True)
         else:
             pos, conf = self.models.predict_joints(sdf.sdf)
-        return Joints(np.asarray(pos, dtype=np.float64), np.asarray(conf, dtype=np.float64))
+        return Joints(np.asarray(pos, dtype=np.float64), np.asarray(conf, dtype=np.float64), readout=readout)
 
     def given_joints(self, sdf: SDFStage, given: np.ndarray, pool=None) -> Joints:
         """Stage 3 with joints given by hand: all 22 given skip JointNet; some given run it and
@@ -746,8 +765,32 @@ class Pipeline:
         shift = np.array([0.0, -ground, 0.0])
         return Unposed(verts + shift, skel.bind_joints + shift, w, -ground, n_sing)
 
+    @property
+    def selfcheck_rules(self):
+        """The verdict's rules (:func:`autorig.selfcheck.verdict.load_rules`; the shipped ones by default)."""
+        if self._rules is None or isinstance(self._rules, (str, Path)):
+            from autorig.selfcheck.verdict import load_rules
+
+            self._rules = load_rules(self._rules)
+        return self._rules
+
+    def check(self, prep: PreparedMesh, sdf: SDFStage, joints: Joints, rots: Rotations, skel: BindSkeleton,
+              weights: Weights, unposed: Unposed):
+        """Stage 8b: the self-check (:mod:`autorig.selfcheck.stage`): checks and verdict, the weight
+        repair of a torn unposed mesh, and the second try of a rig that is not ``good``.
+
+        Returns ``(attempt, SelfCheck)``: the stage outputs of the rig to hand over (the first
+        rig unless a repair or a candidate scored higher) and the record of what was tried."""
+        from autorig.selfcheck.stage import Attempt, SelfCheckStage
+
+        readout = joints.readout
+        stage = SelfCheckStage(self, prep, sdf, self.selfcheck_rules,
+                               None if readout is None else readout.peaks(),
+                               2.0 * float(sdf.sdf.spec.voxel_size) if readout is None else readout.heatmap_voxel)
+        return stage.run(Attempt("first", joints, rots, skel, weights, unposed))
+
     def finish(self, prep: PreparedMesh, joints: Joints, rots: Rotations, skel: BindSkeleton, unposed: Unposed,
-               sdf: SDFStage, timings: dict, warnings: list[str]) -> RigResult:
+               sdf: SDFStage, timings: dict, warnings: list[str], selfcheck=None) -> RigResult:
         """Stage 9: map everything to the output frame (file units, Y up)."""
         norm = prep.normalization
 
@@ -759,6 +802,8 @@ class Pipeline:
         if unposed.singular_vertices:
             warnings.append(f"{unposed.singular_vertices} vertices had a singular weight blend and were bound to "
                             "their dominant joint only")
+        if selfcheck is not None:
+            warnings += selfcheck_warnings(selfcheck)
         return RigResult(
             input_verts=prep.file_verts @ norm.rotation.T,
             faces=prep.faces,
@@ -773,12 +818,13 @@ class Pipeline:
             timings=timings,
             source=prep.source,
             weights_source=str(getattr(self.models, "source", "")),
-            confidence=joints.confidence,
+            confidence=joints.confidence if selfcheck is None else np.asarray(selfcheck.checks.confidence),
             look=prep.look,
             given_joints=tuple(JOINT_NAMES[j] for j in np.flatnonzero(joints.given)) if joints.given is not None
             else (),
             automatic_joints=None if joints.automatic is None else out(joints.automatic),
             unit_meters=prep.unit_meters,
+            selfcheck=selfcheck,
         )
 
     def _helper(self):
@@ -853,8 +899,13 @@ class Pipeline:
                 weights = self.transfer(prep, weights, geometry=transfer.result() if transfer is not None else None)
         with _timed(t, "unpose"):
             unposed = self.unpose(prep, skel, rots, weights)
+        check = None
+        if self.self_check:
+            with _timed(t, "selfcheck"):
+                att, check = self.check(prep, sdf, joints, rots, skel, weights, unposed)
+            joints, rots, skel, unposed = att.joints, att.rots, att.skel, att.unposed
         with _timed(t, "finish"):
-            result = self.finish(prep, joints, rots, skel, unposed, sdf, t, warnings)
+            result = self.finish(prep, joints, rots, skel, unposed, sdf, t, warnings, selfcheck=check)
         t["total"] = float(sum(v for k, v in t.items() if k != "total"))
         return result
 
@@ -1025,25 +1076,37 @@ def _mesh_warnings(s: MeshStats, max_vertices: int | None = None) -> list[str]:
 
 def _skeleton_warnings(sdf: SDFStage, joints: Joints, skel: BindSkeleton) -> list[str]:
     w = []
-    d = np.asarray(sdf.sdf.sample(joints.positions), dtype=np.float64).reshape(-1)
+    from autorig.selfcheck.checks import bone_length_ratios, joints_outside
+
     # A voxel of slack: the sampled SDF at the centre of a limb thinner than a voxel is
     # positive even though the joint is inside.
     tol = OUTSIDE_TOLERANCE + float(sdf.sdf.spec.voxel_size)
-    outside = [JOINT_NAMES[j] for j in np.flatnonzero(d > tol)]
+    outside = [JOINT_NAMES[j] for j in joints_outside(sdf.sdf.sample(joints.positions), tol)]
     if outside:
         w.append(f"{len(outside)} predicted joints lie outside the volume ({', '.join(outside)}); "
                  "the mesh may not be a biped")
-    b = skel.bind_joints
-    lengths = {c: float(np.linalg.norm(b[c] - b[p])) for p, c in BONES if p != c}
-    bad = []
-    for left, right in SYMMETRIC_PAIRS:
-        if left in lengths and right in lengths:
-            lo, hi = sorted((lengths[left], lengths[right]))
-            if hi > ASYMMETRY_RATIO * max(lo, 1e-9) and hi > 0.02:
-                bad.append(f"{JOINT_NAMES[left][4:]} {hi / max(lo, 1e-9):.1f}x")
+    bad = [f"{JOINT_NAMES[left][4:]} {r:.1f}x" for left, r in bone_length_ratios(skel.bind_joints, 0.02).items()
+           if r > ASYMMETRY_RATIO]
     if bad:
         w.append(f"the skeleton is very asymmetric (left/right bone length ratio: {', '.join(bad)}); "
                  "the mesh may not be a biped")
+    return w
+
+
+def selfcheck_warnings(check) -> list[str]:
+    """What the self-check (:class:`autorig.selfcheck.stage.SelfCheck`) tells the user, one line each."""
+    w = []
+    first = check.first_verdict
+    if check.chosen != "first" or any(a.get("repaired_vertices") for a in check.attempts[:1]):
+        fixed = [a for a in check.attempts if a["name"] == check.chosen][0]
+        how = f"the second try's {check.chosen!r} rig" if check.chosen != "first" else "the rig"
+        rep_n = f" after re-solving the weights of {fixed['repaired_vertices']} torn vertices" \
+            if fixed["repaired_vertices"] else ""
+        w.append(f"self-check: the first rig was {first.verdict} (score {first.score:.2f}); kept {how}{rep_n}, "
+                 f"{check.verdict.verdict} (score {check.verdict.score:.2f})")
+    if check.verdict.verdict != "good":
+        w.append(f"self-check: the rig is {check.verdict.verdict} (score {check.verdict.score:.2f}): "
+                 f"{', '.join(check.verdict.reasons)}; open it before using it")
     return w
 
 
@@ -1140,28 +1203,34 @@ class Models:
                 raise InputError(f"cannot load the {net} checkpoint {states[net]}: {_short(e)}") from None
         return cls(nets["jointnet"], nets["rotnet"], nets["skinnet"], device, source, nets.get("facingnet"))
 
-    def predict_joints(self, sdf, pool=None) -> tuple[np.ndarray, np.ndarray]:
+    def predict_joints(self, sdf, pool=None, views: bool = False):
         """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,).
 
-        ``pool``: an executor that runs the mirrored half of the test-time views (same result)."""
-        pos, conf, _ = self._joints_and_heatmaps(sdf, pool)
-        return pos, conf
+        ``pool``: an executor that runs the mirrored half of the test-time views (same result).
+        ``views``: also return a :class:`ViewReadout` (each test-time view's peaks, and decodes
+        of other views for the self-check's second try), or None when the network is not read
+        through the eight test-time views."""
+        pos, conf, (_, vals, origin, vs, R, dec, facing, halves) = self._joints_and_heatmaps(sdf, pool)
+        if not views:
+            return pos, conf
+        return pos, conf, None if halves is None else ViewReadout(halves, vals, origin[None], vs, R, dec, facing)
 
     def predict_joints_given(self, sdf, given: np.ndarray, pool=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`predict_joints` with joints fixed by hand: ``given`` (22, 3) in the SDF's
         frame, NaN rows for the others. Returns (joints, confidence, the automatic joints)."""
         from autorig.models.given_decode import decode_with_given
 
-        auto, conf, (logits, vals, origin, vs, R, dec) = self._joints_and_heatmaps(sdf, pool)
+        auto, conf, (logits, vals, origin, vs, R, dec, _, _) = self._joints_and_heatmaps(sdf, pool)
         pos = decode_with_given(logits, vals, origin, vs, R, dec, auto, given)
         return pos, conf, auto
 
     def _joints_and_heatmaps(self, sdf, pool=None):
-        """(joints (22, 3), confidence (22,), (logits, SDF tensor, origin, voxel size, R, decode config))."""
+        """(joints (22, 3), confidence (22,), (logits, SDF tensor, origin, voxel size, R, decode config,
+        facing, the two halves of the test-time views' logits (:func:`tta_halves`) or None))."""
         import torch
 
         from autorig.models.joint_decode import decode_joints
-        from autorig.models.jointnet import read_logits, sdf_to_input
+        from autorig.models.jointnet import read_logits, sdf_to_input, tta_combine
 
         hp = self.jointnet.hparams
         vs = float(sdf.spec.voxel_size)
@@ -1171,7 +1240,7 @@ class Models:
         vals = torch.as_tensor(np.asarray(sdf.values, dtype=np.float32), device=self.device)[None]
         x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
         dec = getattr(self.jointnet, "decode", None) or {}   # how this network's heatmaps are read
-        facing = None
+        facing = halves = None
         with torch.inference_mode():
             if dec.get("canonical"):
                 # labelled sides: read in the quarter turn that faces the body +Z (FacingNet's facing)
@@ -1180,8 +1249,9 @@ class Models:
                     raise InputError("this JointNet reads the body turned to face +Z and needs facingnet.pt "
                                      "beside jointnet.pt")
                 logits = read_logits(self.jointnet, x, dec, facing)
-            elif dec.get("tta") and pool is not None:
-                logits = tta_logits_overlapped(self.jointnet, x, pool)
+            elif dec.get("tta"):
+                halves = tta_halves(self.jointnet, x, pool)
+                logits = tta_combine(*halves)
             else:
                 logits = read_logits(self.jointnet, x, dec)
             conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
@@ -1189,7 +1259,7 @@ class Models:
                 facing = self.predict_facing(vals, vs)
         origin = np.asarray(sdf.spec.origin, dtype=np.float64)
         pos = decode_joints(logits, vals, origin[None], np.array([vs]), R, dec, facing=facing)[0]
-        return pos, conf.cpu().numpy(), (logits, vals, origin, vs, R, dec)
+        return pos, conf.cpu().numpy(), (logits, vals, origin, vs, R, dec, facing, halves)
 
     def predict_facing(self, vals, vs: float):
         """(1, R, R, R) SDF tensor -> (1, 3) FacingNet forward direction, or None without a FacingNet."""
@@ -1287,25 +1357,83 @@ def apply_transfer(corners: np.ndarray, bary: np.ndarray, src_weights: np.ndarra
     return np.einsum("nc,ncj->nj", bary, src_weights[corners])
 
 
-def tta_logits_overlapped(model, x, pool):
-    """:func:`autorig.models.jointnet.tta_logits` with its mirrored half on ``pool``'s thread.
+def tta_halves(model, x, pool=None):
+    """The two halves of :func:`autorig.models.jointnet.tta_logits`'s eight views: the last-stack
+    logits (4B, 22, r, r, r) of ``tta_views(x, False)`` and ``tta_views(x, True)``, the mirrored
+    half on ``pool``'s thread when given.
 
-    The two halves are the same forward passes as there, and the eight views are summed
-    in the same order, so the logits are bit-identical (tests/test_pipeline_overlap.py
-    checks it against ``tta_logits``); with one torch thread per caller, the halves
+    The halves are the same forward passes as there, and ``tta_combine`` sums the eight views in
+    the same order, so ``tta_combine(*tta_halves(...))`` is bit-identical to ``tta_logits``
+    (tests/test_pipeline_overlap.py checks it); with one torch thread per caller, the halves
     then run on two cores.
     """
     import torch
 
-    from autorig.models.jointnet import tta_combine, tta_views
+    from autorig.models.jointnet import tta_views
 
     def half(mirror: bool):
         # inference_mode is per thread: the caller's does not reach the pool's thread.
         with torch.inference_mode():
             return model(tta_views(x, mirror))[-1].float()
 
+    if pool is None:
+        return half(False), half(True)
     mirrored = pool.submit(half, True)
-    return tta_combine(half(False), mirrored.result())
+    return half(False), mirrored.result()
+
+
+def tta_logits_overlapped(model, x, pool):
+    """:func:`autorig.models.jointnet.tta_logits` with its mirrored half on ``pool``'s thread
+    (:func:`tta_halves`)."""
+    from autorig.models.jointnet import tta_combine
+
+    return tta_combine(*tta_halves(model, x, pool))
+
+
+class ViewReadout:
+    """What JointNet's test-time views say one by one, for the self-check.
+
+    Built from the two halves of the views' logits (:func:`tta_halves`) and what the decoder
+    needs; :meth:`peaks` is cheap (one argmax per view and heatmap), :meth:`alternatives`
+    runs the decoder twice and is called only by the second try.
+    """
+
+    def __init__(self, halves, vals, origin, voxel_size: float, resolution: int, decode_cfg: dict, facing):
+        self.halves, self.vals, self.origin = halves, vals, origin
+        self.voxel_size, self.resolution, self.decode_cfg, self.facing = float(voxel_size), int(resolution), \
+            decode_cfg, facing
+
+    @property
+    def heatmap_voxel(self) -> float:
+        """Heatmap voxel size, network units (two input voxels)."""
+        return 2.0 * self.voxel_size
+
+    def peaks(self) -> np.ndarray:
+        """(8, 22, 3) each view's own per-heatmap peak (occupied voxels only), network frame."""
+        import torch
+
+        from autorig.models.jointnet import decode_heatmaps, heatmap_to_world, occupancy_mask, tta_aligned_views
+
+        vs = np.array([self.voxel_size])
+        with torch.inference_mode():
+            mask = occupancy_mask(self.vals, torch.as_tensor(vs, dtype=self.vals.dtype),
+                                  float(self.decode_cfg.get("margin_voxels", 1.0)))
+            idx = [decode_heatmaps(v, mask).cpu().numpy() for v in tta_aligned_views(*self.halves)]
+        return np.concatenate([heatmap_to_world(i, self.origin, vs, self.resolution) for i in idx])
+
+    def alternatives(self) -> list[tuple[str, np.ndarray]]:
+        """The joints (22, 3) decoded from each half of the views alone: ``("views_plain", ...)``
+        (the four quarter turns) and ``("views_mirrored", ...)``."""
+        import torch
+
+        from autorig.models.joint_decode import decode_joints
+        from autorig.models.jointnet import tta_aligned_views
+
+        with torch.inference_mode():
+            v = tta_aligned_views(*self.halves)
+            means = {"views_plain": sum(v[:4]) / 4.0, "views_mirrored": sum(v[4:]) / 4.0}
+        return [(name, decode_joints(lg, self.vals, self.origin, np.array([self.voxel_size]), self.resolution,
+                                     self.decode_cfg, facing=self.facing)[0]) for name, lg in means.items()]
 
 
 def _default_weights():

@@ -9,6 +9,7 @@ single-rig output.
 from __future__ import annotations
 
 import csv
+import json
 import os
 import shutil
 import subprocess
@@ -77,6 +78,11 @@ def test_one_subfolder_per_input_and_a_summary(batch):
         assert {"rigged.glb", "report.json", "unposed.obj", "weights.npz", ".autorig-output"} <= \
             {f.name for f in sub.iterdir()}
         assert np.load(sub / "weights.npz")["weights"].shape == (n, 22)
+        sc = json.loads((sub / "report.json").read_text())["selfcheck"]
+        assert r["verdict"] == sc["verdict"] and float(r["score"]) == pytest.approx(sc["score"], abs=1e-3)
+    assert rows["garbage.obj"]["verdict"] == rows["scan.xyz"]["verdict"] == ""
+    counts = {v: sum(r["verdict"] == v for r in rows.values()) for v in ("good", "check", "failed")}
+    assert f"verdicts: {counts['good']} good, {counts['check']} check, {counts['failed']} failed" in p.stdout
     bad = rows["garbage.obj"]
     assert bad["status"] == "failed" and "garbage.obj" in bad["error"] and "\n" not in bad["error"]
     assert not (out / "garbage").exists()  # failed inputs leave no folder
@@ -95,11 +101,13 @@ def test_rerun_skips_finished_folders_and_overwrite_redoes_them(batch):
     rows = _rows(out)
     assert {rows[n]["status"] for n in ("walker.obj", "croucher.obj", "single.obj")} == {"skipped"}
     assert rows["walker.obj"]["vertices"] != ""  # rebuilt from the folder's report.json
+    assert rows["walker.obj"]["verdict"] in ("good", "check", "failed")
     assert rows["garbage.obj"]["status"] == "failed"  # failures are retried
     assert glb.stat().st_mtime_ns == before
-    p = _cli("rig", src / "walker.obj", src / "croucher.obj", "-o", out, "--no-preview", "--overwrite")
-    assert p.returncode == 0, p.stderr
+    p = _cli("rig", src / "walker.obj", src / "croucher.obj", "-o", out, "--no-preview", "--overwrite", "--strict")
     rows = _rows(out)
+    # --strict: a batch with a failed verdict exits 1 (all its rigs are still written)
+    assert p.returncode == (1 if any(r["verdict"] == "failed" for r in rows.values()) else 0), p.stderr
     assert sorted(rows) == ["croucher.obj", "walker.obj"] and {r["status"] for r in rows.values()} == {"ok"}
     assert glb.stat().st_mtime_ns != before
 

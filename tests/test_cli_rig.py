@@ -54,7 +54,15 @@ def test_writes_every_output(rigged):
                             "report.json"])
     assert not [x for x in out.parent.iterdir() if x.name.startswith(".out.")]
     assert "wrote" in p.stdout and "total" in p.stdout
-    assert p.stdout.strip().splitlines()[-1] == f"view it: autorig view {out}"  # the way to look at it
+    lines = p.stdout.strip().splitlines()
+    assert lines[-2] == f"view it: autorig view {out}"  # the way to look at it
+    sc = json.loads((out / "report.json").read_text())["selfcheck"]
+    assert sc["verdict"] in ("good", "check", "failed") and 0.0 <= sc["score"] <= 1.0
+    assert lines[-1].startswith(f"verdict: {sc['verdict']} (score {sc['score']:.2f})")   # the last word
+    assert set(sc["checks"]) >= {"stretched_faces", "folded_faces", "height_ratio", "bbox_ratio",
+                                 "skeleton_height_ratio", "joints_outside", "pair_separation", "bone_ratio",
+                                 "skin_outliers", "min_confidence", "confidence"}
+    assert len(sc["checks"]["confidence"]) == 22 and sc["attempts"][0]["name"] == "first"
     assert (out / "preview.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / "preview.png").stat().st_size > 20000
 
 
@@ -220,3 +228,14 @@ def test_animate(tmp_path):
     assert np.abs(d - d.mean(0)).max() < 0.02 * np.ptp(c.verts[:, 1])
     p = _cli("animate", out / "rigged.glb", tmp_path / "missing.bvh", "-o", tmp_path / "x.glb")
     assert p.returncode == 3 and "Traceback" not in p.stderr and not (tmp_path / "x.glb").exists()
+
+
+def test_strict_exit_follows_the_verdict(rigged, tmp_path):
+    """--strict: exit 10 exactly when the verdict is failed; the rig is written either way."""
+    c, out, _ = rigged
+    src = out.parent / "walker.obj"
+    out2 = tmp_path / "strict"
+    p = _cli("rig", src, "-o", out2, "--weights", tiny_weights(), "--up-axis", "Y", "--strict", "--format", "json")
+    verdict = json.loads((out2 / "report.json").read_text())["selfcheck"]["verdict"]
+    assert p.returncode == (10 if verdict == "failed" else 0), (p.returncode, verdict, p.stderr)
+    assert p.stdout.strip().splitlines()[-1].startswith(f"verdict: {verdict}")

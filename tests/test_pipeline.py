@@ -173,7 +173,12 @@ def test_oracle_run_recovers_the_bind_skeleton_and_t_pose():
     assert abs(np.ptp(res.unposed_verts[:, 0]) - np.ptp(t.verts[:, 0])) < 0.08 * np.ptp(t.verts[:, 0])
     for k in ("load", "sdf", "jointnet", "rotnet", "bind", "geodesic", "skinnet", "unpose", "total"):
         assert k in res.timings
-    assert res.stats.shells == 1 and res.stats.boundary_edges == 0 and not res.warnings
+    assert res.stats.shells == 1 and res.stats.boundary_edges == 0
+    # the one warning allowed: this marching-cubes mesh, posed by its field rather than by its
+    # skin, opens its knee and elbow creases past 4x on ~0.9% of its faces, and the self-check's
+    # weight repair says it re-solved them (autorig.selfcheck.stage.REPAIR_MIN_SHARE)
+    assert not [w for w in res.warnings if not w.startswith("self-check: the first rig was good")], res.warnings
+    assert res.verdict == "good"
 
 
 def test_oracle_run_in_file_units_and_z_up():

@@ -494,6 +494,40 @@ def test_tpose_and_weight_views(page):
     assert page.console == []
 
 
+def test_verdict_and_low_confidence_joints(page, browser, rig_folder, tmp_path):
+    """The self-check's verdict is on the page, and joints of low confidence have their own colour.
+
+    (After the tests on ``page``: the second half moves the shared browser.)"""
+    sc = json.loads((rig_folder / "report.json").read_text())["selfcheck"]
+    assert page.js("window.autorigViewer.verdict") == sc["verdict"]
+    assert page.js("document.getElementById('verdict').textContent") == f"{sc['verdict']} ({sc['score']:.2f})"
+    assert page.js("window.autorigViewer.lowConfidenceJoints") == sc["low_confidence_joints"]
+    # the same rig with a report that doubts two joints
+    folder = tmp_path / "doubt"
+    shutil.copytree(rig_folder, folder)
+    rep = json.loads((folder / "report.json").read_text())
+    rep["selfcheck"].update(verdict="check", score=0.31, reasons=["min_confidence=0.05"],
+                            low_confidence_joints=["LeftHand", "RightFoot"])
+    (folder / "report.json").write_text(json.dumps(rep))
+    v = _ViewProcess(folder)
+    try:
+        _open(browser, v.url)
+        assert browser.js("window.autorigViewer.error") is None
+        assert browser.js("window.autorigViewer.verdict") == "check"
+        assert browser.js("document.getElementById('verdict').className") == "verdict-check"
+        assert "min_confidence=0.05" in browser.js("document.getElementById('verdict').title")
+        assert sorted(browser.js("window.autorigViewer.lowConfidenceJoints")) == ["LeftHand", "RightFoot"]
+        low = {browser.js(f"window.autorigViewer.dotColour('{n}')") for n in ("LeftHand", "RightFoot")}
+        assert low == {"#b04cff"} and browser.js("window.autorigViewer.dotColour('Hips')") == "#ffb13b"
+        browser.js("window.autorigViewer.setWeightJoint('LeftHand')")      # the shown joint is red ...
+        assert browser.js("window.autorigViewer.dotColour('LeftHand')") == "#ff3030"
+        browser.js("window.autorigViewer.setWeightJoint('')")              # ... and violet again after
+        assert browser.js("window.autorigViewer.dotColour('LeftHand')") == "#b04cff"
+        assert browser.console == []
+    finally:
+        v.stop()
+
+
 def test_an_animated_glb_alone(browser, rig_folder):
     """``autorig view wave.glb``: the animate output is the model; the folder's other GLB adds clips.
 

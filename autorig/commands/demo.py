@@ -439,4 +439,7 @@ def run(args) -> int:
         if k != "total":
             print(f"  {k:<10} {v:7.3f} s")
     print(f"  {'total':<10} {result.timings.get('total', 0.0):7.3f} s (exports excluded)")
+    from autorig.commands.rig import verdict_line
+
+    print(verdict_line(result))
     return 0

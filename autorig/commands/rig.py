@@ -72,6 +72,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     from autorig.commands.rig_ray import add_ray_options
 
     add_ray_options(p)
+    p.add_argument("--strict", action="store_true",
+                   help=f"exit {STRICT_EXIT} when the self-check's verdict is failed (a batch: exit 1 when any is); "
+                        "the rig is still written")
+    p.add_argument("--no-second-try", action="store_true",
+                   help="hand over the first rig even when the self-check does not find it good (default: try "
+                        "other candidates and keep the best)")
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
     p.add_argument("--title", default=None, help="title of preview.png (default: the input file name)")
     p.add_argument("--joints", default=None, metavar="JSON",
@@ -129,7 +135,8 @@ def run(args) -> int:
         result, written, report = rig_to_folder(inputs[0], args.output, formats=formats, up_axis=args.up_axis,
                                                 device=args.device, max_vertices=args.max_vertices,
                                                 weights=args.weights, resolution=args.resolution,
-                                                threads=thread_count(args), title=args.title, given_joints=given)
+                                                threads=thread_count(args), title=args.title, given_joints=given,
+                                                second_try=not getattr(args, "no_second_try", False))
     except UsageError as e:
         print(f"autorig rig: error: {e}", file=sys.stderr)
         return 2
@@ -149,7 +156,23 @@ def run(args) -> int:
         from autorig.commands.view import view_command
 
         print(f"view it: {view_command(args.output)}")
-    return 0
+    print(verdict_line(result))
+    return STRICT_EXIT if getattr(args, "strict", False) and result.verdict == "failed" else 0
+
+
+#: what ``autorig rig --strict`` returns when the self-check's verdict is ``failed`` (EXIT_CODES)
+STRICT_EXIT = 10
+
+
+def verdict_line(result) -> str:
+    """The last line ``autorig rig`` prints: the self-check's verdict, score and reasons."""
+    sc = getattr(result, "selfcheck", None)
+    if sc is None:
+        return "verdict: not checked"
+    v = sc.verdict
+    tail = f": {', '.join(v.reasons)}" if v.reasons else ""
+    tried = f"; kept the second try's {sc.chosen!r}" if sc.chosen != "first" else ""
+    return f"verdict: {v.verdict} (score {v.score:.2f}){tail}{tried}"
 
 
 def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
@@ -160,6 +183,7 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
     options = {"weights": args.weights, "device": args.device, "max_vertices": args.max_vertices,
                "resolution": args.resolution, "threads": worker_threads(args.jobs, args.threads),
                "formats": formats, "up_axis": args.up_axis, "title": args.title,
+               "second_try": not getattr(args, "no_second_try", False),
                # A worker per core leaves no core for a rig's helper thread (Pipeline.overlap).
                "overlap": args.jobs < (os.cpu_count() or 1)}
     if args.threads is not None:
@@ -177,12 +201,14 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
                                    runner=runner)
     wall = time.perf_counter() - t0
     count = {s: sum(r.status == s for r in rows) for s in ("ok", "failed", "skipped", "unsupported")}
+    verdicts = {v: sum(r.verdict == v for r in rows) for v in ("good", "check", "failed")}
     print(f"rigged {count['ok']} of {len(rows)} inputs in {wall:.1f}s ({count['failed']} failed, "
           f"{count['skipped']} finished earlier, {count['unsupported']} unsupported); summary: {summary_path}")
     first = next((r for r in rows if r.status in ("ok", "skipped")), None)
     if first is not None and "glb" in formats:
         print(f"view one: {view_command(first.output)}")
-    return 1 if count["failed"] else 0
+    print(f"verdicts: {verdicts['good']} good, {verdicts['check']} check, {verdicts['failed']} failed")
+    return 1 if count["failed"] or (getattr(args, "strict", False) and verdicts["failed"]) else 0
 
 
 def summary(result, written: list[str], outdir: Path) -> str:

@@ -12,9 +12,12 @@
 * A subfolder already finished (it has its ``report.json``) is skipped unless
   ``--overwrite``; its row is rebuilt from that report.
 * ``--jobs N`` worker processes (spawned), each loading the networks once.
-* ``OUT/summary.csv``: input, output, status, vertices, seconds, warnings, error; rewritten
-  after every input, so an interrupted batch leaves a true summary of what it did.
-* A failed input is recorded and the batch goes on; the exit code is 1 when any failed.
+* ``OUT/summary.csv``: input, output, status, verdict, score, vertices, seconds, warnings, error;
+  rewritten after every input, so an interrupted batch leaves a true summary of what it did.
+  ``verdict`` and ``score`` are the self-check's (:mod:`autorig.selfcheck`): ``good``, ``check``
+  or ``failed``, empty for an input that was not rigged.
+* A failed input is recorded and the batch goes on; the exit code is 1 when any failed
+  (with ``--strict``, also when a rig's verdict is ``failed``).
 """
 from __future__ import annotations
 
@@ -40,6 +43,8 @@ class Row:
     input: str
     output: str
     status: str  # ok | failed | skipped (finished earlier) | unsupported (left out of a folder)
+    verdict: str = ""  # the self-check's good | check | failed ("" when not rigged)
+    score: float | None = None
     vertices: int | None = None
     seconds: float | None = None
     warnings: str = ""  # the warnings, " | "-separated
@@ -117,7 +122,9 @@ def finished_row(task: Task) -> Row | None:
         return None
     try:
         r = json.loads(rep.read_text())
-        return Row(task.input, task.output, "skipped", (r.get("mesh") or {}).get("vertices"),
+        sc = r.get("selfcheck") or {}
+        return Row(task.input, task.output, "skipped", sc.get("verdict") or "", sc.get("score"),
+                   (r.get("mesh") or {}).get("vertices"),
                    (r.get("timings_s") or {}).get("total"), " | ".join(r.get("warnings") or []),
                    "finished earlier (--overwrite reruns it)")
     except (OSError, ValueError, AttributeError):
@@ -135,6 +142,7 @@ def write_summary(path: Path, rows: list[Row]) -> None:
         d = asdict(r)
         d["seconds"] = "" if r.seconds is None else f"{r.seconds:.3f}"
         d["vertices"] = "" if r.vertices is None else int(r.vertices)
+        d["score"] = "" if r.score is None else f"{r.score:.3f}"
         w.writerow([d[f.name] for f in fields(Row)])
     with atomic_output_file(path) as tmp:
         tmp.write_text(buf.getvalue())
@@ -167,7 +175,7 @@ def init_worker(options: dict, child: bool = False) -> None:
 
     pipe = Pipeline(weights=options["weights"], device=options["device"], max_vertices=options["max_vertices"],
                     resolution=options["resolution"], threads=options["threads"],
-                    overlap=options.get("overlap", True))
+                    overlap=options.get("overlap", True), second_try=options.get("second_try", True))
     _WORKER.update(options=options, pipeline=pipe)
     try:
         _ = pipe.models  # networks load here, before the first mesh, not inside its timing
@@ -196,8 +204,10 @@ def rig_one(task: Task) -> Row:
     except Exception as e:  # noqa: BLE001 - a bug on one input must not end the batch
         return Row(task.input, task.output, "failed", seconds=time.perf_counter() - t0,
                    error=f"internal error: {type(e).__name__}: {one_line(e)}")
-    return Row(task.input, task.output, "ok", int(result.stats.vertices), time.perf_counter() - t0,
-               " | ".join(result.warnings))
+    sc = result.selfcheck
+    return Row(task.input, task.output, "ok", "" if sc is None else sc.verdict.verdict,
+               None if sc is None else float(sc.verdict.score), int(result.stats.vertices),
+               time.perf_counter() - t0, " | ".join(result.warnings))
 
 
 # ----------------------------------------------------------------------------------

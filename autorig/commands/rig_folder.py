@@ -39,7 +39,7 @@ def thread_count(args) -> int:
 def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, device="cpu", max_vertices=8000,
                   weights=None, resolution=None, pipeline=None, title: str | None = None,
                   extra_files: dict | None = None, threads: int | None = None, given_joints=None,
-                  write_dir=None):
+                  write_dir=None, second_try: bool = True):
     """Run the pipeline and write the chosen outputs atomically into ``outdir``.
 
     ``extra_files`` maps more file names to ``writer(path)`` callables written in the
@@ -59,7 +59,7 @@ def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, dev
 
         require_bpy()  # fails at once, with the extra to install, before anything runs
     pipe = pipeline or Pipeline(weights=weights, device=device, max_vertices=max_vertices, resolution=resolution,
-                                threads=threads)
+                                threads=threads, second_try=second_try)
     result = pipe.run(input_path, up_axis=up_axis, given_joints=given_joints)
     with (write_dir or atomic_output_dir)(outdir) as tmp:
         written, export_t = write_outputs(result, tmp, formats, title=title)
@@ -209,6 +209,10 @@ def build_report(result, written: list[str], export_times: dict, pipe=None, give
         "timings_s": {k: round(float(v), 4) for k, v in t.items()},
         "export_timings_s": {k: round(float(v), 4) for k, v in export_times.items()},
         "warnings": list(result.warnings),
+        # the self-check (autorig.selfcheck): its verdict also at the top, as the viewer's editor reads it
+        "verdict": None if getattr(result, "selfcheck", None) is None else
+        {"verdict": result.selfcheck.verdict.verdict, "score": round(float(result.selfcheck.verdict.score), 4)},
+        "selfcheck": None if getattr(result, "selfcheck", None) is None else result.selfcheck.to_dict(),
         "look": _look_summary(result),
         "joints": {n: {"posed": [round(float(x), 6) for x in result.posed_joints[i]],
                        "bind": [round(float(x), 6) for x in result.bind_joints[i]],

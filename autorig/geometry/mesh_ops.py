@@ -19,7 +19,13 @@ def mesh_edges(faces) -> np.ndarray:
     e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]], axis=0)
     e = np.sort(e, axis=1)
     e = e[e[:, 0] != e[:, 1]]  # degenerate triangles contribute no self-loops
-    return np.unique(e, axis=0)
+    if len(e) == 0:
+        return e.reshape(0, 2)
+    # one int64 key per edge: a 1-D unique is several times faster than unique(axis=0),
+    # and sorting the keys sorts the rows lexicographically
+    n = int(e.max()) + 1
+    k = np.unique(e[:, 0] * n + e[:, 1])
+    return np.stack([k // n, k % n], axis=1)
 
 
 def remove_unreferenced(verts, faces) -> tuple[np.ndarray, np.ndarray]:

@@ -415,16 +415,30 @@ def tta_combine(plain: torch.Tensor, mirrored: torch.Tensor) -> torch.Tensor:
     Returns:
         (B, 22, r, r, r).
     """
-    flip = torch.as_tensor(FLIP_PERMUTATION, device=plain.device)
     acc = None
+    for o in tta_aligned_views(plain, mirrored):
+        acc = o if acc is None else acc + o
+    return acc / 8.0
+
+
+def tta_aligned_views(plain: torch.Tensor, mirrored: torch.Tensor) -> list[torch.Tensor]:
+    """The eight views' logits of :func:`tta_combine`, each mapped back to the input's frame
+    (quarter turns undone, a mirrored view flipped back with its left/right channels swapped),
+    in the order :func:`tta_combine` sums them: 4 plain turns, then 4 mirrored.
+
+    Returns:
+        8 tensors (B, 22, r, r, r).
+    """
+    flip = torch.as_tensor(FLIP_PERMUTATION, device=plain.device)
+    views = []
     for mirror, out in ((False, plain), (True, mirrored)):
         out = out.reshape(4, out.shape[0] // 4, *out.shape[1:])
         for k in range(4):
             o = _turn(out[k], 4 - k)
             if mirror:
                 o = torch.flip(o, dims=[-3])[:, flip]
-            acc = o if acc is None else acc + o
-    return acc / 8.0
+            views.append(o)
+    return views
 
 
 @torch.no_grad()

@@ -95,6 +95,14 @@ def manifest(folder: Path, main: str, edit: bool = False) -> dict:
             r = json.loads(report.read_text())
             out["report"] = {"input": r.get("input"), "vertices": (r.get("mesh") or {}).get("vertices"),
                              "warnings": len(r.get("warnings") or [])}
+            sc = r.get("selfcheck")
+            if isinstance(sc, dict):
+                names = list(r.get("joints") or {})
+                conf = (sc.get("checks") or {}).get("confidence") or []
+                out["selfcheck"] = {"verdict": sc.get("verdict"), "score": sc.get("score"),
+                                    "reasons": list(sc.get("reasons") or []),
+                                    "confidence": dict(zip(names, conf)),
+                                    "low_confidence_joints": list(sc.get("low_confidence_joints") or [])}
         except (OSError, ValueError, AttributeError):
             pass  # the viewer does without the report's facts
     return out

@@ -11,6 +11,9 @@ import { setupEditor } from './editor.js';
 
 const BACKGROUND = 0x1f232a;
 const api = { ready: false, error: null, clips: [], joints: [], mode: 'clip', clip: null, playing: true };
+// the dot colour of a joint the self-check has low confidence in (violet: apart from the
+// orange dots and the red of the joint whose weights are shown)
+const LOW_CONFIDENCE_COLOUR = 0xb04cff;
 window.autorigViewer = api;
 
 const $ = (id) => document.getElementById(id);
@@ -102,13 +105,30 @@ async function main() {
   const dotGeom = new THREE.SphereGeometry(height * 0.011, 10, 8);
   const dotMat = new THREE.MeshBasicMaterial({ color: 0xffb13b, depthTest: false, depthWrite: false, transparent: true });
   const hotMat = new THREE.MeshBasicMaterial({ color: 0xff3030, depthTest: false, depthWrite: false, transparent: true });
-  const dots = bones.map((b) => {
-    const d = new THREE.Mesh(dotGeom, dotMat);
+  // The self-check (report.json): joints it is not confident about get a dot of their own colour.
+  const check = man.selfcheck || null;
+  const lowNames = new Set(check ? check.low_confidence_joints : []);
+  const lowMat = new THREE.MeshBasicMaterial({ color: LOW_CONFIDENCE_COLOUR, depthTest: false, depthWrite: false,
+                                               transparent: true });
+  const restMat = (j) => (lowNames.has(api.joints[j]) ? lowMat : dotMat);
+  const dots = bones.map((b, j) => {
+    const d = new THREE.Mesh(dotGeom, restMat(j));
     d.renderOrder = 11;
     b.add(d);
     overlay.push(d);
     return d;
   });
+  api.verdict = check ? check.verdict : null;
+  api.score = check ? check.score : null;
+  api.lowConfidenceJoints = api.joints.filter((n) => lowNames.has(n));
+  api.dotColour = (name) => '#' + dots[api.joints.indexOf(name)].material.color.getHexString();
+  if (check) {
+    const badge = $('verdict');
+    badge.textContent = `${check.verdict} (${Number(check.score).toFixed(2)})`;
+    badge.className = 'verdict-' + check.verdict;
+    badge.title = (check.reasons.length ? check.reasons.join(', ') : 'every check passed') +
+      (lowNames.size ? ` · low-confidence joints: ${[...lowNames].join(', ')}` : '');
+  }
 
   // Clips: the main model's, then those of every other model file in the folder.
   const mixer = new THREE.AnimationMixer(model);
@@ -204,7 +224,7 @@ async function main() {
       m.geometry.setAttribute('color', weightColours(m.geometry, weightJoint));
       m.material = weightMaterial;
     });
-    dots.forEach((d, j) => { d.material = j === weightJoint ? hotMat : dotMat; });
+    dots.forEach((d, j) => { d.material = j === weightJoint ? hotMat : restMat(j); });
     $('joint').value = weightJoint < 0 ? '' : api.joints[weightJoint];
     renderNow();
   }

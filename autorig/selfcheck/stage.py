@@ -1,0 +1,260 @@
+"""The pipeline's self-check stage: check the rig, repair its weights, try again, keep the best.
+
+Runs after the rig is computed (:meth:`autorig.pipeline.Pipeline.run`, stage 8b) on the
+pipeline's stage outputs, and touches none of the stages before it:
+
+1. **check** the first rig (:func:`autorig.selfcheck.checks.compute_checks`) and judge it
+   (:func:`autorig.selfcheck.verdict.judge`);
+2. **repair** its weights where the unposing tore the mesh (faces stretched > 4x on more than
+   :data:`REPAIR_MIN_SHARE` of the mesh; :mod:`autorig.selfcheck.repair`), unpose again, and keep
+   the repaired rig only if fewer faces are stretched;
+3. **second try** when the verdict is not ``good``: the candidates of :func:`candidates`, cheapest
+   first, each checked and repaired the same way; the best score wins, and a candidate replaces
+   the first rig only if it scores strictly higher, so a rig is never made worse by the second
+   try. It stops at the first ``good`` candidate.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autorig.selfcheck.checks import VIEW_AGREE_VOXELS, RigChecks, adjacent_face_pairs, compute_checks
+from autorig.selfcheck.verdict import Verdict, judge
+from autorig.skeleton import JOINT_NAMES, NUM_JOINTS
+
+#: the repair runs when more than this share of faces is stretched > 4x (the issue's target for
+#: an unposed mesh; a correct rig of a marching-cubes mesh posed at the knees and elbows reaches
+#: ~0.4% from its creases opening, and is left alone)
+REPAIR_MIN_SHARE = 0.005
+#: at most this many repair rounds per rig (each re-solves what the previous one left torn)
+REPAIR_ROUNDS = 3
+#: the candidates of the second try, cheapest first
+CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "template_fit")
+
+
+@dataclass
+class Attempt:
+    """One rig of a mesh: the pipeline's stage outputs, its checks and its verdict."""
+
+    name: str
+    joints: object      # autorig.pipeline.Joints
+    rots: object        # Rotations
+    skel: object        # BindSkeleton
+    weights: object     # Weights
+    unposed: object     # Unposed
+    checks: RigChecks | None = None
+    verdict: Verdict | None = None
+    repaired_vertices: int = 0
+    seconds: float = 0.0
+
+    def summary(self) -> dict:
+        return {"name": self.name, "verdict": self.verdict.verdict, "score": round(float(self.verdict.score), 4),
+                "reasons": list(self.verdict.reasons), "repaired_vertices": int(self.repaired_vertices),
+                "seconds": round(float(self.seconds), 4)}
+
+
+@dataclass
+class SelfCheck:
+    """The self-check of one rig, for report.json (:meth:`to_dict`) and the callers.
+
+    Attributes:
+        verdict: of the rig handed over; checks: its measurements; chosen: the attempt it is.
+        first: the first rig's attempt (arrays kept, network frame), before repair and second try.
+        attempts: every attempt's summary, in the order tried.
+    """
+
+    verdict: Verdict
+    checks: RigChecks
+    chosen: str
+    first: Attempt
+    attempts: list[dict] = field(default_factory=list)
+
+    @property
+    def first_verdict(self) -> Verdict:
+        return self.first.verdict
+
+    def to_dict(self) -> dict:
+        conf = self.checks.confidence
+        return {**self.verdict.to_dict(), "chosen": self.chosen,
+                "checks": self.checks.to_dict(),
+                "low_confidence_joints": [JOINT_NAMES[j] for j in range(len(conf)) if conf[j] < LOW_CONFIDENCE],
+                "first_try": {"verdict": self.first.verdict.verdict, "score": round(float(self.first.verdict.score), 4),
+                              "reasons": list(self.first.verdict.reasons),
+                              "checks": self.first.checks.to_dict()},
+                "attempts": list(self.attempts)}
+
+
+#: joints whose confidence is below this are listed (and coloured by the viewer)
+LOW_CONFIDENCE = 0.3
+
+
+@dataclass
+class CheckTopology:
+    """The input mesh as the checks read it: welded vertices (network frame) and their edges.
+
+    Attributes:
+        rep: (B,) one full-mesh vertex per welded vertex; rest: (B, 3); faces: (F, 3);
+        edges: (E, 2); pairs: (P, 2) faces sharing an edge.
+    """
+
+    rep: np.ndarray
+    rest: np.ndarray
+    faces: np.ndarray
+    edges: np.ndarray
+    pairs: np.ndarray
+
+    @classmethod
+    def of(cls, prep) -> "CheckTopology":
+        from autorig.geometry.mesh_ops import mesh_edges
+
+        rep = np.unique(prep.base_index, return_index=True)[1]
+        faces = np.asarray(prep.base_faces, dtype=np.int64)
+        return cls(rep, np.asarray(prep.base_verts, dtype=np.float64), faces, mesh_edges(faces),
+                   adjacent_face_pairs(faces))
+
+
+class SelfCheckStage:
+    """Steps 1-3 of the module docstring for one mesh (``pipe``: the :class:`Pipeline`)."""
+
+    def __init__(self, pipe, prep, sdf, rules, view_peaks: np.ndarray | None, heatmap_voxel: float):
+        self.pipe, self.prep, self.sdf, self.rules = pipe, prep, sdf, rules
+        self.topo = CheckTopology.of(prep)
+        self.view_peaks, self.view_radius = view_peaks, VIEW_AGREE_VOXELS * heatmap_voxel
+        from autorig.pipeline import OUTSIDE_TOLERANCE
+
+        self.outside_tol = OUTSIDE_TOLERANCE + float(sdf.sdf.spec.voxel_size)
+
+    # ------------------------------------------------------------------ one attempt
+    def measure(self, att: Attempt, unposed=None) -> RigChecks:
+        u = att.unposed if unposed is None else unposed
+        t = self.topo
+        return compute_checks(
+            t.rest, np.asarray(u.verts)[t.rep], t.faces, t.edges, np.asarray(u.weights)[t.rep],
+            att.skel.posed_joints, u.bind_joints, self.sdf.sdf.sample(att.skel.posed_joints), self.outside_tol,
+            peak=getattr(att.joints, "confidence", None), view_joints=self.view_peaks,
+            view_radius=self.view_radius, pairs=t.pairs)
+
+    def judge(self, att: Attempt) -> Attempt:
+        """Check and judge ``att``, repair it where torn and judge it again; returns a copy of
+        ``att`` as it was before the repair (its own checks and verdict)."""
+        att.checks = self.measure(att)
+        att.verdict = judge(att.checks.values(), self.rules)
+        before = Attempt(att.name, att.joints, att.rots, att.skel, att.weights, att.unposed, att.checks, att.verdict)
+        if self.pipe.repair_weights and att.checks.stretched_faces > REPAIR_MIN_SHARE:
+            self.repair(att)
+            att.verdict = judge(att.checks.values(), self.rules)
+        return before
+
+    def repair(self, att: Attempt) -> None:
+        """Re-solve flung vertices' weights and unpose again while fewer faces stay stretched and
+        the verdict's score does not drop (a repair that opens folds elsewhere is not kept)."""
+        from autorig.pipeline import Weights
+        from autorig.selfcheck.repair import repair_weights
+
+        t, prep = self.topo, self.prep
+        for _ in range(REPAIR_ROUNDS):
+            w_base, n = repair_weights(t.rest, np.asarray(att.unposed.verts)[t.rep], t.edges,
+                                       np.asarray(att.unposed.weights)[t.rep], faces=t.faces,
+                                       joints=att.skel.posed_joints)
+            if n == 0:
+                return
+            w = Weights(att.weights.raw, att.weights.work, w_base[prep.base_index])
+            unposed = self.pipe.unpose(prep, att.skel, att.rots, w)
+            checks = self.measure(att, unposed)
+            if not (checks.stretched_faces < att.checks.stretched_faces
+                    and judge(checks.values(), self.rules).score >= judge(att.checks.values(), self.rules).score):
+                return
+            att.weights, att.unposed, att.checks = w, unposed, checks
+            att.repaired_vertices += n
+
+    # ------------------------------------------------------------------ candidates
+    def from_joints(self, name: str, joints) -> Attempt:
+        """A whole rig from other joints: RotNet, bind, geodesics, SkinNet, transfer, unpose."""
+        p, prep, sdf = self.pipe, self.prep, self.sdf
+        rots = p.rotations(prep, sdf, joints)
+        skel = p.bind(joints, rots)
+        w = p.skin(prep, p.features(prep, sdf, joints), joints)
+        if prep.decimated:
+            w = p.transfer(prep, w)
+        return Attempt(name, joints, rots, skel, w, p.unpose(prep, skel, rots, w))
+
+    def candidate(self, name: str, first: Attempt) -> Attempt | None:
+        """The named candidate of the second try (:data:`CANDIDATES`), or None where it does not apply."""
+        from autorig.pipeline import Joints, Rotations, Weights
+
+        p, prep, sdf = self.pipe, self.prep, self.sdf
+        j0 = first.joints
+        given = getattr(j0, "given", None)
+        if name != "ik" and given is not None and np.any(given):
+            return None     # joints fixed by hand (--joints) stay where they were put
+        if name == "ik":
+            from autorig.evaluate.ik import swing_ik
+
+            rots = Rotations(np.asarray(swing_ik(j0.positions)[0], dtype=np.float64))
+            skel = p.bind(j0, rots)
+            return Attempt(name, j0, rots, skel, first.weights, p.unpose(prep, skel, rots, first.weights))
+        if name.startswith("swap_"):
+            perm = side_swap_permutation(name[5:])
+            joints = Joints(j0.positions[perm], j0.confidence[perm], readout=getattr(j0, "readout", None))
+            rots = p.rotations(prep, sdf, joints)
+            skel = p.bind(joints, rots)
+            w = first.weights
+            w = Weights(w.raw[:, perm], w.work[:, perm], w.full[:, perm])
+            return Attempt(name, joints, rots, skel, w, p.unpose(prep, skel, rots, w))
+        if name.startswith("views_"):
+            readout = getattr(j0, "readout", None)
+            if readout is None:
+                return None
+            pos = dict(readout.alternatives())[name]
+            if np.abs(pos - j0.positions).max() < 1e-6:
+                return None
+            return self.from_joints(name, Joints(np.asarray(pos, dtype=np.float64), j0.confidence,
+                                                 readout=readout))
+        if name == "template_fit":
+            from autorig.baselines.template_fit import TemplateFit
+
+            pos, _ = TemplateFit().run(prep.work_verts, prep.work_faces)
+            return self.from_joints(name, Joints(np.asarray(pos, dtype=np.float64), j0.confidence,
+                                                 readout=getattr(j0, "readout", None)))
+        raise ValueError(f"unknown second-try candidate {name!r}")
+
+    # ------------------------------------------------------------------ all of it
+    def run(self, first: Attempt) -> tuple[Attempt, SelfCheck]:
+        t0 = time.perf_counter()
+        # the first rig's own checks and verdict, before any repair, are kept for the report
+        first_record = self.judge(first)
+        first.seconds = first_record.seconds = time.perf_counter() - t0
+        best, attempts = first, [first.summary()]
+        if self.pipe.second_try and first.verdict.verdict != "good":
+            for name in self.pipe.second_try_candidates:
+                t1 = time.perf_counter()
+                cand = self.candidate(name, first)
+                if cand is None:
+                    continue
+                self.judge(cand)
+                cand.seconds = time.perf_counter() - t1
+                attempts.append(cand.summary())
+                if cand.verdict.score > best.verdict.score + 1e-9:
+                    best = cand
+                if best.verdict.verdict == "good":
+                    break
+        return best, SelfCheck(best.verdict, best.checks, best.name, first_record, attempts)
+
+
+def side_swap_permutation(part: str) -> np.ndarray:
+    """(22,) joint permutation that renames the left and right limbs of ``part`` (``legs``,
+    ``arms`` or ``both``); its own inverse. ``joints[perm]`` and ``weights[:, perm]`` are the rig
+    with those limbs' sides swapped."""
+    from autorig.skeleton import FLIP_PERMUTATION
+
+    limbs = {"legs": ("UpLeg", "Leg", "Foot", "ToeBase"), "arms": ("Shoulder", "Arm", "ForeArm", "Hand")}
+    if part not in ("legs", "arms", "both"):
+        raise ValueError(f"side swap of {part!r}: expected legs, arms or both")
+    names = [n for k, v in limbs.items() if part in (k, "both") for n in v]
+    perm = np.arange(NUM_JOINTS)
+    for j, n in enumerate(JOINT_NAMES):
+        if n.startswith(("Left", "Right")) and n.replace("Left", "").replace("Right", "") in names:
+            perm[j] = FLIP_PERMUTATION[j]
+    return perm
