@@ -86,8 +86,16 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--weights", default=None)
     ap.add_argument("--rules", default=None, help="thresholds file (default: the shipped one)")
+    ap.add_argument("--candidates", default=None,
+                    help="second-try candidates, comma-separated (default: the pipeline's)")
     ap.add_argument("--bad", type=float, default=0.1, help="unposed error (heights) that makes a rig bad")
-    ap.add_argument("--rescore", default=None, metavar="ROWS_CSV", help="re-judge a previous run's rows")
+    ap.add_argument("--rescore", default=None, metavar="DIR",
+                    help="re-judge a previous run's rows.csv and attempts.jsonl (in DIR) without rigging again")
+    ap.add_argument("--fit", default=None, metavar="THRESHOLDS_JSON",
+                    help="choose the knots on these rows (see fit_rules) and write them to this file")
+    ap.add_argument("--recall", type=float, default=0.9, help="--fit: share of bad rigs to call check or failed")
+    ap.add_argument("--precision", type=float, default=0.8,
+                    help="--fit: share of bad rigs among those past a check's fail knot")
     ap.add_argument("-o", "--out", required=True)
     args = ap.parse_args(argv)
     from autorig.selfcheck.verdict import judge, load_rules
@@ -95,25 +103,43 @@ def main(argv=None) -> int:
     rules = load_rules(args.rules)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    from autorig.selfcheck.stage import CANDIDATES
+
+    cands = args.candidates.split(",") if args.candidates else list(CANDIDATES)
     if args.rescore:
-        with open(args.rescore, newline="") as fh:
+        src = Path(args.rescore)
+        with open(src / "rows.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
-        for r in rows:
-            vals = {k[6:]: float(v) for k, v in r.items() if k.startswith("first_") and k[6:] not in (
-                "verdict", "score", "error") and v not in ("", None)}
-            r["first_verdict"] = judge(vals, rules).verdict
     else:
         rows = rig_rows(args, rules)
-        with open(out / "rows.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            w.writeheader()
-            w.writerows(rows)
+        src = out
+    with open(src / "attempts.jsonl") as fh:
+        attempts = {d["id"]: d["attempts"] for d in map(json.loads, fh)}
+    if args.fit:
+        from autorig.selfcheck.verdict import rules_to_json
+
+        rules = fit_rules(rows, rules, args.bad, args.recall, args.precision)
+        meta = {"chosen_by": f"python scripts/{Path(__file__).name} {' '.join(argv or sys.argv[1:])}",
+                "rows": len(rows), "bad": args.bad, "recall": args.recall, "precision": args.precision}
+        Path(args.fit).write_text(rules_to_json(rules, meta))
+    for r in rows:   # the verdicts and the rig handed over under these rules
+        r["first_verdict"] = judge(_first_values(r), rules).verdict
+        sim = simulate(attempts[r["id"]][1:], rules, cands)
+        r.update(final_verdict=sim["verdict"].verdict, final_score=round(sim["verdict"].score, 4),
+                 final_error=sim["attempt"]["error"], chosen=sim["attempt"]["name"],
+                 repaired_vertices=sim["attempt"]["repaired_vertices"], tried="+".join(sim["tried"]),
+                 selfcheck_s=round(sim["seconds"], 3),
+                 final_stretched_faces=sim["attempt"]["checks"]["stretched_faces"])
+    with open(out / "rows.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
     bad0 = np.array([float(r["first_error"]) > args.bad for r in rows])
     c0 = confusion(bad0, [r["first_verdict"] for r in rows])
     text = [f"# self-check calibration: {args.dataset or args.characters} split {args.split}", "",
             f"command: `python scripts/{Path(__file__).name} {' '.join(argv or sys.argv[1:])}`", "",
             table_md("first rig (before repair and second try)", c0, args.bad)]
-    if not args.rescore:
+    if True:
         bad1 = np.array([float(r["final_error"]) > args.bad for r in rows])
         c1 = confusion(bad1, [r["final_verdict"] for r in rows])
         e0 = np.array([float(r["first_error"]) for r in rows])
@@ -139,13 +165,128 @@ def main(argv=None) -> int:
     return 0
 
 
-def rig_rows(args, rules) -> list[dict]:
-    from autorig.evaluate.runner import Prediction, score
-    from autorig.pipeline import Pipeline
+def _first_values(row: dict) -> dict[str, float]:
+    """The first rig's check values of a rows.csv row."""
+    return {k[6:]: float(v) for k, v in row.items() if k.startswith("first_") and k[6:] not in (
+        "verdict", "score", "error") and v not in ("", None)}
 
-    pipe = Pipeline(weights=args.weights, threads=1, selfcheck_rules=rules)
+
+def fit_rules(rows: list[dict], rules, bad_at: float, recall: float, precision: float):
+    """Knots chosen on rows of first rigs, one rule at a time, each kept to the side it has:
+
+    * ``fail_at``: the loosest value past which at least ``precision`` of the rigs are bad (the
+      value of a bad rig, with at least 2 rigs past it); past every value seen when none is;
+    * ``check_at``: greedily, the knot whose move to the next bad rig's value calls the most bad
+      rigs per good rig newly called ``check``, until ``recall`` of the bad rigs are called check
+      or failed (a knot never moves past its rule's ``ok``);
+    * ``ok``: the good rigs' median, kept short of ``check_at``.
+    """
+    from autorig.selfcheck.verdict import Rule
+
+    vals = [_first_values(r) for r in rows]
+    bad = np.array([float(r["first_error"]) > bad_at for r in rows])
+    out = []
+    for rule in rules:
+        s = 1.0 if rule.side == "above" else -1.0
+        x = s * np.array([v.get(rule.check, np.nan) for v in vals])      # larger: worse
+        fin = np.isfinite(x)
+        fail = np.inf
+        for t in np.sort(np.unique(x[fin & bad])):
+            past = fin & (x >= t)
+            if past.sum() >= 2 and bad[past].mean() >= precision:
+                fail = t
+                break
+        if not np.isfinite(fail):
+            fail = (np.nanmax(x) if fin.any() else s * rule.fail) + abs(s * rule.fail - s * rule.warn) + 1e-6
+        out.append([rule, x, fin, float(fail), float(fail)])             # rule, values, finite, check, fail
+    flagged = np.zeros(len(rows), dtype=bool)
+    for _, x, fin, warn, _f in out:
+        flagged |= fin & (x >= warn)
+    while bad.any() and (flagged & bad).sum() < recall * bad.sum():
+        best = None
+        for k, (rule, x, fin, warn, fail) in enumerate(out):
+            cand = np.sort(np.unique(x[fin & bad & ~flagged & (x < warn)]))[::-1]
+            floor = (1.0 if rule.side == "above" else -1.0) * rule.ok
+            for t in cand[:1]:
+                if t <= floor:
+                    continue
+                new = fin & (x >= t) & ~flagged
+                gain = (new & bad).sum() / (1.0 + (new & ~bad).sum())
+                if best is None or gain > best[0]:
+                    best = (gain, k, float(t))
+        if best is None:
+            break
+        out[best[1]][3] = best[2]
+        rule, x, fin, warn, _f = out[best[1]]
+        flagged |= fin & (x >= warn)
+    rules_out = []
+    for rule, x, fin, warn, fail in out:
+        s = 1.0 if rule.side == "above" else -1.0
+        good = x[fin & ~bad]
+        ok = float(np.median(good)) if len(good) else s * rule.ok
+        warn = min(warn, fail - 1e-6)
+        ok = min(ok, warn - 1e-6)
+        rules_out.append(Rule(rule.check, rule.side, s * ok, s * warn, s * fail))
+    return rules_out
+
+
+def unposed_error(sample, unposed_verts, bind_joints) -> float:
+    """The evaluator's unposed-mesh error (heights) of one rig, as :func:`autorig.evaluate.runner.score`
+    computes it, without the other metrics."""
+    from autorig.evaluate import metrics as M
+
+    h = sample.height
+    return float(M.unposed_error(np.asarray(unposed_verts) / h, sample.rest_verts, np.asarray(bind_joints)[0] / h,
+                                 sample.rest_joints[0], 1.0))
+
+
+def simulate(attempts: list[dict], rules, candidates) -> dict:
+    """What the self-check stage hands over under ``rules``, from every attempt's recorded checks
+    (``attempts``: as :func:`rig_rows` records them, the pre-repair first rig first): the first rig,
+    then ``candidates`` in order while none is good, the best score kept."""
+    from autorig.selfcheck.verdict import judge
+
+    by = {a["name"]: a for a in attempts}
+    first = by["first"]
+    best, vb = first, judge(first["checks"], rules)
+    tried = ["first"]
+    if vb.verdict != "good":
+        for name in candidates:
+            if name not in by:
+                continue
+            tried.append(name)
+            v = judge(by[name]["checks"], rules)
+            if v.score > vb.score + 1e-9:
+                best, vb = by[name], v
+            if vb.verdict == "good":
+                break
+    return {"attempt": best, "verdict": vb, "tried": tried,
+            "seconds": sum(by[n]["seconds"] for n in tried)}
+
+
+def rig_rows(args, rules) -> list[dict]:
+    from autorig.pipeline import Pipeline
+    from autorig.selfcheck.stage import Attempt, SelfCheckStage
+
+    class Recording(Pipeline):
+        """The pipeline, its self-check trying every candidate and keeping them all."""
+
+        def check(self, prep, sdf, joints, rots, skel, weights, unposed):
+            r = joints.readout
+            stage = SelfCheckStage(self, prep, sdf, self.selfcheck_rules, None if r is None else r.peaks(),
+                                   2.0 * float(sdf.sdf.spec.voxel_size) if r is None else r.heatmap_voxel,
+                                   try_all=True)
+            out = stage.run(Attempt("first", joints, rots, skel, weights, unposed))
+            self.tried = stage.tried
+            return out
+
+    cands = args.candidates.split(",") if args.candidates else None
+    pipe = Recording(weights=args.weights, threads=1, selfcheck_rules=rules, second_try_candidates=cands)
     rows = []
     samples = _samples(args)
+    from autorig.selfcheck.stage import CANDIDATES
+
+    (Path(args.out) / "attempts.jsonl").write_text("")
     for i, s in enumerate(samples):
         t0 = time.perf_counter()
         res = pipe.run((s.verts, s.faces), up_axis="Y")
@@ -155,25 +296,29 @@ def rig_rows(args, rules) -> list[dict]:
         def out(x):
             return np.asarray(x, dtype=np.float64) / norm.scale + norm.offset
 
-        tol = np.full(22, 0.05)
+        attempts = []
+        for k, a in enumerate(pipe.tried):
+            attempts.append({"name": "first_raw" if k == 0 else a.name, "checks": a.checks.values(),
+                             "error": unposed_error(s, out(a.unposed.verts), out(a.unposed.bind_joints)),
+                             "repaired_vertices": a.repaired_vertices, "seconds": a.seconds})
+        with open(Path(args.out) / "attempts.jsonl", "a") as fh:
+            fh.write(json.dumps({"id": s.id, "kind": s.source_kind, "attempts": attempts}) + "\n")
+        cands = args.candidates.split(",") if args.candidates else list(CANDIDATES)
+        sim = simulate(attempts[1:], rules, cands)
         first = sc.first
-        p0 = Prediction(out(first.skel.posed_joints), weights22=first.unposed.weights,
-                        bind_joints=out(first.unposed.bind_joints), unposed_verts=out(first.unposed.verts),
-                        global_rot=first.rots.global_rot)
-        p1 = Prediction(res.posed_joints, weights22=res.weights, bind_joints=res.bind_joints,
-                        unposed_verts=res.unposed_verts, global_rot=res.global_rot)
-        m0, _ = score(s, p0, tol)
-        m1, _ = score(s, p1, tol)
+        e0 = attempts[0]["error"]
+        e1 = sim["attempt"]["error"]
+        sc_final_verdict, sc_final_score, chosen = sim["verdict"].verdict, sim["verdict"].score, sim["attempt"]["name"]
         row = {"id": s.id, "character": s.character, "kind": s.source_kind,
                "first_verdict": first.verdict.verdict, "first_score": round(first.verdict.score, 4),
-               "first_error": round(m0["unposed_error"], 5),
-               "final_verdict": sc.verdict.verdict, "final_score": round(sc.verdict.score, 4),
-               "final_error": round(m1["unposed_error"], 5), "chosen": sc.chosen,
-               "repaired_vertices": sum(a["repaired_vertices"] for a in sc.attempts if a["name"] == sc.chosen),
-               "tried": "+".join(a["name"] for a in sc.attempts),
-               "selfcheck_s": round(res.timings.get("selfcheck", 0.0), 3),
+               "first_error": round(e0, 5),
+               "final_verdict": sc_final_verdict, "final_score": round(sc_final_score, 4),
+               "final_error": round(e1, 5), "chosen": chosen,
+               "repaired_vertices": sim["attempt"]["repaired_vertices"],
+               "tried": "+".join(sim["tried"]),
+               "selfcheck_s": round(sim["seconds"], 3),
                "total_s": round(time.perf_counter() - t0, 3),
-               "final_stretched_faces": sc.checks.stretched_faces}
+               "final_stretched_faces": sim["attempt"]["checks"]["stretched_faces"]}
         row.update({f"first_{k}": v for k, v in first.checks.values().items()})
         rows.append(row)
         print(f"{i + 1}/{len(samples)} {s.id}: first {row['first_verdict']} {row['first_error']:.3f} -> "

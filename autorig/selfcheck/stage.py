@@ -30,8 +30,11 @@ from autorig.skeleton import JOINT_NAMES, NUM_JOINTS
 REPAIR_MIN_SHARE = 0.005
 #: at most this many repair rounds per rig (each re-solves what the previous one left torn)
 REPAIR_ROUNDS = 3
-#: the candidates of the second try, cheapest first
-CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "template_fit")
+#: every candidate the second try knows (:meth:`SelfCheckStage.candidate`), cheapest first
+ALL_CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "template_fit")
+#: the pipeline's default: all but the template fit, which costs ten times the others (a 96^3 SDF
+#: and a medial-axis fit: 13-14 s against 0.5-1.5 s for one candidate on the loaded 2-core machine)
+CANDIDATES = ALL_CANDIDATES[:-1]
 
 
 @dataclass
@@ -118,8 +121,11 @@ class CheckTopology:
 class SelfCheckStage:
     """Steps 1-3 of the module docstring for one mesh (``pipe``: the :class:`Pipeline`)."""
 
-    def __init__(self, pipe, prep, sdf, rules, view_peaks: np.ndarray | None, heatmap_voxel: float):
+    def __init__(self, pipe, prep, sdf, rules, view_peaks: np.ndarray | None, heatmap_voxel: float,
+                 try_all: bool = False):
         self.pipe, self.prep, self.sdf, self.rules = pipe, prep, sdf, rules
+        #: calibration: try every candidate, even after a good one, and keep them all in ``self.tried``
+        self.try_all, self.tried = bool(try_all), []
         self.topo = CheckTopology.of(prep)
         self.view_peaks, self.view_radius = view_peaks, VIEW_AGREE_VOXELS * heatmap_voxel
         from autorig.pipeline import OUTSIDE_TOLERANCE
@@ -227,7 +233,8 @@ class SelfCheckStage:
         first_record = self.judge(first)
         first.seconds = first_record.seconds = time.perf_counter() - t0
         best, attempts = first, [first.summary()]
-        if self.pipe.second_try and first.verdict.verdict != "good":
+        self.tried = [first_record, first]
+        if self.pipe.second_try and (first.verdict.verdict != "good" or self.try_all):
             for name in self.pipe.second_try_candidates:
                 t1 = time.perf_counter()
                 cand = self.candidate(name, first)
@@ -236,6 +243,9 @@ class SelfCheckStage:
                 self.judge(cand)
                 cand.seconds = time.perf_counter() - t1
                 attempts.append(cand.summary())
+                self.tried.append(cand)
+                if self.try_all:
+                    continue
                 if cand.verdict.score > best.verdict.score + 1e-9:
                     best = cand
                 if best.verdict.verdict == "good":
