@@ -96,8 +96,15 @@ def main(argv=None) -> int:
     ap.add_argument("--recall", type=float, default=0.9, help="--fit: share of bad rigs to call check or failed")
     ap.add_argument("--precision", type=float, default=0.8,
                     help="--fit: share of bad rigs among those past a check's fail knot")
+    ap.add_argument("--check-precision", type=float, default=0.4,
+                    help="--fit: share of bad rigs among those past a check's check knot, before recall moves it")
+    ap.add_argument("--picture", default=None, metavar="SAMPLE_ID",
+                    help="rig this sample again and draw its input, first unposed mesh and the one handed over "
+                         "(OUT/SAMPLE_ID.png); nothing else is done")
     ap.add_argument("-o", "--out", required=True)
     args = ap.parse_args(argv)
+    if args.picture:
+        return picture(args)
     from autorig.selfcheck.verdict import judge, load_rules
 
     rules = load_rules(args.rules)
@@ -105,7 +112,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     from autorig.selfcheck.stage import CANDIDATES
 
-    cands = args.candidates.split(",") if args.candidates else list(CANDIDATES)
+    cands = [c for c in args.candidates.split(",") if c] if args.candidates is not None else list(CANDIDATES)
     if args.rescore:
         src = Path(args.rescore)
         with open(src / "rows.csv", newline="") as fh:
@@ -118,51 +125,98 @@ def main(argv=None) -> int:
     if args.fit:
         from autorig.selfcheck.verdict import rules_to_json
 
-        rules = fit_rules(rows, rules, args.bad, args.recall, args.precision)
+        # on the rig handed over without a second try (the first rig after its weight repair): the
+        # verdict is the handed-over rig's
+        rules = fit_rules([(a[1]["checks"], a[1]["error"]) for a in (attempts[r["id"]] for r in rows)], rules,
+                          args.bad, args.recall, args.precision, args.check_precision)
         meta = {"chosen_by": f"python scripts/{Path(__file__).name} {' '.join(argv or sys.argv[1:])}",
                 "rows": len(rows), "bad": args.bad, "recall": args.recall, "precision": args.precision}
         Path(args.fit).write_text(rules_to_json(rules, meta))
-    for r in rows:   # the verdicts and the rig handed over under these rules
+    for r in rows:   # the first rig's verdict under these rules
         r["first_verdict"] = judge(_first_values(r), rules).verdict
-        sim = simulate(attempts[r["id"]][1:], rules, cands)
-        r.update(final_verdict=sim["verdict"].verdict, final_score=round(sim["verdict"].score, 4),
-                 final_error=sim["attempt"]["error"], chosen=sim["attempt"]["name"],
-                 repaired_vertices=sim["attempt"]["repaired_vertices"], tried="+".join(sim["tried"]),
-                 selfcheck_s=round(sim["seconds"], 3),
-                 final_stretched_faces=sim["attempt"]["checks"]["stretched_faces"])
+    bad0 = np.array([float(r["first_error"]) > args.bad for r in rows])
+    c0 = confusion(bad0, [r["first_verdict"] for r in rows])
+    text = [f"# self-check calibration: {args.dataset or args.characters or args.rescore} split {args.split}", "",
+            f"command: `python scripts/{Path(__file__).name} {' '.join(argv or sys.argv[1:])}`", "",
+            table_md("first rig (before repair and second try)", c0, args.bad)]
+    runs = [("repair only (the default)", [])]
+    if cands:
+        runs.append((f"repair and second try ({','.join(cands)})", cands))
+    for label, cs in runs:
+        for r in rows:   # the rig handed over under these rules
+            sim = simulate(attempts[r["id"]][1:], rules, cs)
+            r.update(final_verdict=sim["verdict"].verdict, final_score=round(sim["verdict"].score, 4),
+                     final_error=sim["attempt"]["error"], chosen=sim["attempt"]["name"],
+                     repaired_vertices=sim["attempt"]["repaired_vertices"], tried="+".join(sim["tried"]),
+                     selfcheck_s=round(sim["seconds"], 3),
+                     final_stretched_faces=sim["attempt"]["checks"]["stretched_faces"])
+        text += handed_over(rows, label, args.bad)
     with open(out / "rows.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    bad0 = np.array([float(r["first_error"]) > args.bad for r in rows])
-    c0 = confusion(bad0, [r["first_verdict"] for r in rows])
-    text = [f"# self-check calibration: {args.dataset or args.characters} split {args.split}", "",
-            f"command: `python scripts/{Path(__file__).name} {' '.join(argv or sys.argv[1:])}`", "",
-            table_md("first rig (before repair and second try)", c0, args.bad)]
-    if True:
-        bad1 = np.array([float(r["final_error"]) > args.bad for r in rows])
-        c1 = confusion(bad1, [r["final_verdict"] for r in rows])
-        e0 = np.array([float(r["first_error"]) for r in rows])
-        e1 = np.array([float(r["final_error"]) for r in rows])
-        changed = np.array([r["chosen"] != "first" or int(r["repaired_vertices"]) > 0 for r in rows])
-        s0 = np.array([float(r["first_stretched_faces"]) for r in rows])
-        s1 = np.array([float(r["final_stretched_faces"]) for r in rows])
-        secs = np.array([float(r["selfcheck_s"]) for r in rows])
-        tried = np.array([r["tried"] != "first" for r in rows])
-        text += [table_md("rig handed over (after repair and second try)", c1, args.bad),
-                 f"rigs the repair or second try changed: {int(changed.sum())} of {len(rows)}; bad first rigs "
-                 f"brought to <= {args.bad} H: {int((bad0 & ~bad1).sum())} of {int(bad0.sum())}; good first rigs "
-                 f"made bad: {int((~bad0 & bad1).sum())}; unposed error worse by > 0.01 H: "
-                 f"{int((e1 > e0 + 0.01).sum())}, better by > 0.01 H: {int((e1 < e0 - 0.01).sum())}", "",
-                 f"mean unposed error: first {e0.mean():.4f} H, handed over {e1.mean():.4f} H", "",
-                 f"faces stretched > 4x <= 0.5%: first {np.mean(s0 <= 0.005):.1%} of poses, handed over "
-                 f"{np.mean(s1 <= 0.005):.1%} (target 95%)", "",
-                 f"self-check seconds per rig: median {np.median(secs):.2f}, mean {secs.mean():.2f}; with a second "
-                 f"try ({int(tried.sum())} rigs) mean {secs[tried].mean() if tried.any() else 0:.2f}, without "
-                 f"{secs[~tried].mean() if (~tried).any() else 0:.2f}", ""]
     (out / "tables.md").write_text("\n".join(text))
     print("\n".join(text))
     return 0
+
+
+def picture(args) -> int:
+    """``--picture``: the before/after strip of one sample (front and side of each)."""
+    from autorig.pipeline import Pipeline
+    from autorig.render import render_strip
+
+    sample = next((s for s in _samples(args) if s.id == args.picture), None)
+    if sample is None:
+        print(f"calibrate_selfcheck: error: no sample {args.picture!r} in that split", file=sys.stderr)
+        return 1
+    res = Pipeline(weights=args.weights, threads=1).run((sample.verts, sample.faces), up_axis="Y")
+    sc, norm = res.selfcheck, res.normalization
+    before = np.asarray(sc.first.unposed.verts) / norm.scale + norm.offset
+    e0 = unposed_error(sample, before, sc.first.unposed.bind_joints / norm.scale + norm.offset)
+    e1 = unposed_error(sample, res.unposed_verts, res.bind_joints)
+    f0, f1 = sc.first.checks.stretched_faces, sc.checks.stretched_faces
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    for view in ("front", "side"):
+        render_strip(out / f"selfcheck_{args.picture}_{view}.png", [sample.verts, before, res.unposed_verts],
+                     sample.faces, view=view,
+                     labels=["input", f"first: {f0:.1%} >4x, {e0:.2f} H", f"repaired: {f1:.1%} >4x, {e1:.2f} H"],
+                     title=f"{sample.character}: unposed before / after the weight repair")
+    print(f"{args.picture}: first {sc.first.verdict.verdict} stretched {f0:.4f} error {e0:.4f}; handed over "
+          f"{sc.verdict.verdict} stretched {f1:.4f} error {e1:.4f}; repaired "
+          f"{sc.attempts[0]['repaired_vertices']} vertices; self-check {res.timings.get('selfcheck', 0):.2f}s")
+    return 0
+
+
+def handed_over(rows: list[dict], label: str, bad_at: float) -> list[str]:
+    """The tables.md section of the rigs handed over (rows' ``final_*`` fields)."""
+    bad0 = np.array([float(r["first_error"]) > bad_at for r in rows])
+    bad1 = np.array([float(r["final_error"]) > bad_at for r in rows])
+    c1 = confusion(bad1, [r["final_verdict"] for r in rows])
+    e0 = np.array([float(r["first_error"]) for r in rows])
+    e1 = np.array([float(r["final_error"]) for r in rows])
+    changed = np.array([r["chosen"] != "first" or int(r["repaired_vertices"]) > 0 for r in rows])
+    s0 = np.array([float(r["first_stretched_faces"]) for r in rows])
+    s1 = np.array([float(r["final_stretched_faces"]) for r in rows])
+    secs = np.array([float(r["selfcheck_s"]) for r in rows])
+    tried = np.array([r["tried"] != "first" for r in rows])
+    real = np.array([r["kind"] == "real" for r in rows])
+    chosen = {}
+    for r in rows:
+        chosen[r["chosen"]] = chosen.get(r["chosen"], 0) + 1
+    return [table_md(f"rig handed over: {label}", c1, bad_at),
+            f"rigs changed: {int(changed.sum())} of {len(rows)} (kept: {chosen}); bad first rigs brought to "
+            f"<= {bad_at} H: {int((bad0 & ~bad1).sum())} of {int(bad0.sum())}; good first rigs made bad: "
+            f"{int((~bad0 & bad1).sum())}; unposed error worse by > 0.01 H: {int((e1 > e0 + 0.01).sum())}, "
+            f"better by > 0.01 H: {int((e1 < e0 - 0.01).sum())}", "",
+            f"mean unposed error: first {e0.mean():.4f} H, handed over {e1.mean():.4f} H; real characters' poses "
+            f"over {bad_at} H: first {np.mean(bad0[real]) if real.any() else float('nan'):.1%}, handed over "
+            f"{np.mean(bad1[real]) if real.any() else float('nan'):.1%} (target <= 5%)", "",
+            f"poses with <= 0.5% of faces stretched > 4x: first {np.mean(s0 <= 0.005):.1%}, handed over "
+            f"{np.mean(s1 <= 0.005):.1%} (target 95%)", "",
+            f"self-check seconds per rig (checks, repair, candidates; measured while recording): median "
+            f"{np.median(secs):.2f}, mean {secs.mean():.2f}; rigs with a second try: {int(tried.sum())}, their mean "
+            f"{secs[tried].mean() if tried.any() else 0:.2f}", ""]
 
 
 def _first_values(row: dict) -> dict[str, float]:
@@ -171,45 +225,47 @@ def _first_values(row: dict) -> dict[str, float]:
         "verdict", "score", "error") and v not in ("", None)}
 
 
-def fit_rules(rows: list[dict], rules, bad_at: float, recall: float, precision: float):
-    """Knots chosen on rows of first rigs, one rule at a time, each kept to the side it has:
+def fit_rules(samples: list[tuple[dict, float]], rules, bad_at: float, recall: float, precision: float,
+              check_precision: float = 0.4):
+    """Knots chosen on (check values, unposed error) pairs, one rule at a time, each on its own side:
 
     * ``fail_at``: the loosest value past which at least ``precision`` of the rigs are bad (the
-      value of a bad rig, with at least 2 rigs past it); past every value seen when none is;
-    * ``check_at``: greedily, the knot whose move to the next bad rig's value calls the most bad
-      rigs per good rig newly called ``check``, until ``recall`` of the bad rigs are called check
-      or failed (a knot never moves past its rule's ``ok``);
+      value of a bad rig, at least 2 rigs past it); past every value seen when there is none;
+    * ``check_at``: likewise with ``check_precision`` (a rig past it is worth a look), then, while
+      fewer than ``recall`` of the bad rigs are called check or failed, the knot whose move to the
+      next bad rig's value calls the most bad rigs per good rig newly called ``check``;
     * ``ok``: the good rigs' median, kept short of ``check_at``.
     """
     from autorig.selfcheck.verdict import Rule
 
-    vals = [_first_values(r) for r in rows]
-    bad = np.array([float(r["first_error"]) > bad_at for r in rows])
+    bad = np.array([e > bad_at for _, e in samples])
+
+    def loosest(x, fin, share):
+        for t in np.sort(np.unique(x[fin & bad])):
+            past = fin & (x >= t)
+            if past.sum() >= 2 and bad[past].mean() >= share:
+                return float(t)
+        return np.inf
+
     out = []
     for rule in rules:
         s = 1.0 if rule.side == "above" else -1.0
-        x = s * np.array([v.get(rule.check, np.nan) for v in vals])      # larger: worse
+        x = s * np.array([v.get(rule.check, np.nan) for v, _ in samples])      # larger: worse
         fin = np.isfinite(x)
-        fail = np.inf
-        for t in np.sort(np.unique(x[fin & bad])):
-            past = fin & (x >= t)
-            if past.sum() >= 2 and bad[past].mean() >= precision:
-                fail = t
-                break
-        if not np.isfinite(fail):
-            fail = (np.nanmax(x) if fin.any() else s * rule.fail) + abs(s * rule.fail - s * rule.warn) + 1e-6
-        out.append([rule, x, fin, float(fail), float(fail)])             # rule, values, finite, check, fail
-    flagged = np.zeros(len(rows), dtype=bool)
+        never = (np.nanmax(x) if fin.any() else s * rule.fail) + abs(s * rule.fail - s * rule.warn) + 1e-6
+        fail = loosest(x, fin, precision)
+        fail = never if not np.isfinite(fail) else fail
+        warn = min(loosest(x, fin, check_precision), fail)
+        out.append([rule, x, fin, float(warn), float(fail)])
+    flagged = np.zeros(len(samples), dtype=bool)
     for _, x, fin, warn, _f in out:
         flagged |= fin & (x >= warn)
     while bad.any() and (flagged & bad).sum() < recall * bad.sum():
         best = None
         for k, (rule, x, fin, warn, fail) in enumerate(out):
-            cand = np.sort(np.unique(x[fin & bad & ~flagged & (x < warn)]))[::-1]
             floor = (1.0 if rule.side == "above" else -1.0) * rule.ok
+            cand = np.sort(np.unique(x[fin & bad & ~flagged & (x < warn) & (x > floor)]))[::-1]
             for t in cand[:1]:
-                if t <= floor:
-                    continue
                 new = fin & (x >= t) & ~flagged
                 gain = (new & bad).sum() / (1.0 + (new & ~bad).sum())
                 if best is None or gain > best[0]:
@@ -224,7 +280,8 @@ def fit_rules(rows: list[dict], rules, bad_at: float, recall: float, precision: 
         s = 1.0 if rule.side == "above" else -1.0
         good = x[fin & ~bad]
         ok = float(np.median(good)) if len(good) else s * rule.ok
-        warn = min(warn, fail - 1e-6)
+        if not warn < fail:
+            fail = warn + 1e-6
         ok = min(ok, warn - 1e-6)
         rules_out.append(Rule(rule.check, rule.side, s * ok, s * warn, s * fail))
     return rules_out
@@ -280,8 +337,9 @@ def rig_rows(args, rules) -> list[dict]:
             self.tried = stage.tried
             return out
 
-    cands = args.candidates.split(",") if args.candidates else None
-    pipe = Recording(weights=args.weights, threads=1, selfcheck_rules=rules, second_try_candidates=cands)
+    cands = [c for c in args.candidates.split(",") if c] if args.candidates is not None else None
+    pipe = Recording(weights=args.weights, threads=1, selfcheck_rules=rules, second_try=True,
+                     second_try_candidates=cands)
     rows = []
     samples = _samples(args)
     from autorig.selfcheck.stage import CANDIDATES
@@ -303,7 +361,7 @@ def rig_rows(args, rules) -> list[dict]:
                              "repaired_vertices": a.repaired_vertices, "seconds": a.seconds})
         with open(Path(args.out) / "attempts.jsonl", "a") as fh:
             fh.write(json.dumps({"id": s.id, "kind": s.source_kind, "attempts": attempts}) + "\n")
-        cands = args.candidates.split(",") if args.candidates else list(CANDIDATES)
+        cands = [c for c in args.candidates.split(",") if c] if args.candidates is not None else list(CANDIDATES)
         sim = simulate(attempts[1:], rules, cands)
         first = sc.first
         e0 = attempts[0]["error"]

@@ -220,7 +220,7 @@ def test_a_correct_rig_stays_good_and_untouched():
     from autorig.commands.demo import POSES
 
     char, rest = lbs_posed(POSES["walk"])
-    res = _pipeline(OracleModels(char)).run((char.verts, char.faces), up_axis="Y")
+    res = _pipeline(OracleModels(char), second_try=True).run((char.verts, char.faces), up_axis="Y")
     off = _pipeline(OracleModels(char), self_check=False).run((char.verts, char.faces), up_axis="Y")
     assert res.verdict == "good" and res.selfcheck.chosen == "first"
     assert [a["name"] for a in res.selfcheck.attempts] == ["first"]
@@ -235,13 +235,13 @@ def test_second_try_fixes_a_swapped_leg_chain():
 
     char, rest = lbs_posed(POSES["walk"])
     models = SwappedLegs(char)
-    res = _pipeline(models).run((char.verts, char.faces), up_axis="Y")
+    res = _pipeline(models, second_try=True).run((char.verts, char.faces), up_axis="Y")
     sc = res.selfcheck
-    assert sc.first.verdict.verdict == "failed"
-    assert any(r.startswith("bind_axial_deg") for r in sc.first.verdict.reasons)
+    assert sc.first.verdict.verdict != "good"
+    assert any(r.startswith("side_flips=2") for r in sc.first.verdict.reasons)
     assert sc.chosen == "swap_legs" and res.verdict == "good"
     np.testing.assert_allclose(res.posed_joints, char.joints, atol=1e-9)
     assert any("second try's 'swap_legs'" in w for w in res.warnings)
-    first_only = _pipeline(models, second_try=False).run((char.verts, char.faces), up_axis="Y")
-    assert first_only.verdict == "failed"
-    assert any(w.startswith("self-check: the rig is failed") for w in first_only.warnings)
+    first_only = _pipeline(models).run((char.verts, char.faces), up_axis="Y")     # the default: no second try
+    assert first_only.verdict == sc.first.verdict.verdict and first_only.selfcheck.chosen == "first"
+    assert any(w.startswith(f"self-check: the rig is {first_only.verdict}") for w in first_only.warnings)

@@ -75,9 +75,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true",
                    help=f"exit {STRICT_EXIT} when the self-check's verdict is failed (a batch: exit 1 when any is); "
                         "the rig is still written")
-    p.add_argument("--no-second-try", action="store_true",
-                   help="hand over the first rig even when the self-check does not find it good (default: try "
-                        "other candidates and keep the best)")
+    p.add_argument("--second-try", action="store_true",
+                   help="when the self-check does not find the rig good, also try other rigs (sides swapped, "
+                        "swing IK) and keep the best-scoring; off by default: on validation it made rigs worse "
+                        "(docs/selfcheck.md)")
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
     p.add_argument("--title", default=None, help="title of preview.png (default: the input file name)")
     p.add_argument("--joints", default=None, metavar="JSON",
@@ -136,7 +137,7 @@ def run(args) -> int:
                                                 device=args.device, max_vertices=args.max_vertices,
                                                 weights=args.weights, resolution=args.resolution,
                                                 threads=thread_count(args), title=args.title, given_joints=given,
-                                                second_try=not getattr(args, "no_second_try", False))
+                                                second_try=bool(getattr(args, "second_try", False)))
     except UsageError as e:
         print(f"autorig rig: error: {e}", file=sys.stderr)
         return 2
@@ -183,7 +184,7 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
     options = {"weights": args.weights, "device": args.device, "max_vertices": args.max_vertices,
                "resolution": args.resolution, "threads": worker_threads(args.jobs, args.threads),
                "formats": formats, "up_axis": args.up_axis, "title": args.title,
-               "second_try": not getattr(args, "no_second_try", False),
+               "second_try": bool(getattr(args, "second_try", False)),
                # A worker per core leaves no core for a rig's helper thread (Pipeline.overlap).
                "overlap": args.jobs < (os.cpu_count() or 1)}
     if args.threads is not None:

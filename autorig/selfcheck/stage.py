@@ -8,8 +8,9 @@ pipeline's stage outputs, and touches none of the stages before it:
 2. **repair** its weights where the unposing tore the mesh (faces stretched > 4x on more than
    :data:`REPAIR_MIN_SHARE` of the mesh; :mod:`autorig.selfcheck.repair`), unpose again, and keep
    the repaired rig only if fewer faces are stretched;
-3. **second try** when the verdict is not ``good``: the candidates of :func:`candidates`, cheapest
-   first, each checked and repaired the same way; the best score wins, and a candidate replaces
+3. **second try** (``Pipeline(second_try=True)``, ``autorig rig --second-try``; off by default, as on
+   validation it made more rigs worse than better: docs/selfcheck.md) when the verdict is not
+   ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the same way; the best score wins, and a candidate replaces
    the first rig only if it scores strictly higher, so a rig is never made worse by the second
    try. It stops at the first ``good`` candidate.
 """
