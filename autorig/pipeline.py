@@ -10,6 +10,7 @@ Stages (docs/DESIGN.md, "The flow a mesh takes"), each returning a small datacla
 6. :meth:`Pipeline.features`  -> :class:`BoneDistances` (volumetric geodesics from the *predicted* joints)
 7. :meth:`Pipeline.skin`      -> :class:`Weights`       (SkinNet, filter, transfer to full resolution)
 8. :meth:`Pipeline.unpose`    -> :class:`Unposed`       (exact inverse LBS, feet on the ground)
+   :meth:`Pipeline.check`     -> ``(Attempt, SelfCheck)`` (:mod:`autorig.selfcheck`: verdict, weight repair)
 9. :meth:`Pipeline.finish`    -> :class:`RigResult`     (back to file units)
 
 **Output frame.** Results are in *file units* with **Y up**: ``x_out = R_up @ x_file``

@@ -10,9 +10,10 @@ pipeline's stage outputs, and touches none of the stages before it:
    the repaired rig only if fewer faces are stretched;
 3. **second try** (``Pipeline(second_try=True)``, ``autorig rig --second-try``; off by default, as on
    validation it made more rigs worse than better: docs/selfcheck.md) when the verdict is not
-   ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the same way; the best score wins, and a candidate replaces
-   the first rig only if it scores strictly higher, so a rig is never made worse by the second
-   try. It stops at the first ``good`` candidate.
+   ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
+   same way; the best score wins, and a candidate replaces the first rig only if it scores
+   strictly higher (higher by the checks: on validation that still made some rigs worse by the
+   unposed-mesh error). It stops at the first ``good`` candidate.
 """
 from __future__ import annotations
 
