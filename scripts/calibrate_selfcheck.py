@@ -252,7 +252,8 @@ def fit_rules(samples: list[tuple[dict, float]], rules, bad_at: float, recall: f
         s = 1.0 if rule.side == "above" else -1.0
         x = s * np.array([v.get(rule.check, np.nan) for v, _ in samples])      # larger: worse
         fin = np.isfinite(x)
-        never = (np.nanmax(x) if fin.any() else s * rule.fail) + abs(s * rule.fail - s * rule.warn) + 1e-6
+        top = float(np.nanmax(x)) if fin.any() else s * rule.fail
+        never = top + max(abs(top), 1.0)          # past every value seen: the rule never fires here
         fail = loosest(x, fin, precision)
         fail = never if not np.isfinite(fail) else fail
         warn = min(loosest(x, fin, check_precision), fail)
@@ -280,9 +281,9 @@ def fit_rules(samples: list[tuple[dict, float]], rules, bad_at: float, recall: f
         s = 1.0 if rule.side == "above" else -1.0
         good = x[fin & ~bad]
         ok = float(np.median(good)) if len(good) else s * rule.ok
-        if not warn < fail:
-            fail = warn + 1e-6
-        ok = min(ok, warn - 1e-6)
+        if not warn < fail:     # the rig at the fail knot stays failed: the check knot moves below it
+            warn = fail - 1e-6 * max(1.0, abs(fail))
+        ok = min(ok, warn - 1e-6 * max(1.0, abs(warn)))
         rules_out.append(Rule(rule.check, rule.side, s * ok, s * warn, s * fail))
     return rules_out
 

@@ -245,3 +245,27 @@ def test_second_try_fixes_a_swapped_leg_chain():
     first_only = _pipeline(models).run((char.verts, char.faces), up_axis="Y")     # the default: no second try
     assert first_only.verdict == sc.first.verdict.verdict and first_only.selfcheck.chosen == "first"
     assert any(w.startswith(f"self-check: the rig is {first_only.verdict}") for w in first_only.warnings)
+
+
+def test_calibration_fit_separates_what_a_check_separates():
+    """scripts/calibrate_selfcheck.py's knot fit on rigs whose badness one check shows."""
+    import importlib.util
+
+    from _rig_helpers import REPO
+
+    spec = importlib.util.spec_from_file_location("calibrate_selfcheck", REPO / "scripts" / "calibrate_selfcheck.py")
+    cal = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cal)
+    rng = np.random.default_rng(0)
+    samples = []
+    for i in range(40):
+        bad = i % 4 == 0
+        samples.append(({"stretched_faces": (0.05 if bad else 0.0) + rng.uniform(0, 0.004),
+                         "min_confidence": rng.uniform(0.5, 0.9)}, 0.3 if bad else 0.03))
+    rules = cal.fit_rules(samples, [Rule("stretched_faces", "above", 0.001, 0.01, 0.05),
+                                    Rule("min_confidence", "below", 0.5, 0.3, 0.1)], 0.1, 0.9, 0.8)
+    verdicts = [judge(v, rules).verdict for v, _ in samples]
+    assert all(v == "failed" for v, (_, e) in zip(verdicts, samples) if e > 0.1)
+    assert all(v == "good" for v, (_, e) in zip(verdicts, samples) if e <= 0.1)
+    c = cal.confusion(np.array([e > 0.1 for _, e in samples]), verdicts)
+    assert c["bad_flagged"] == 1.0 and c["failed_bad"] == 1.0
