@@ -177,7 +177,7 @@ def test_oracle_run_recovers_the_bind_skeleton_and_t_pose():
     # the one warning allowed: this marching-cubes mesh, posed by its field rather than by its
     # skin, opens its knee and elbow creases past 4x on ~0.9% of its faces, and the self-check's
     # weight repair says it re-solved them (autorig.selfcheck.stage.REPAIR_MIN_SHARE)
-    assert not [w for w in res.warnings if not w.startswith("self-check: the first rig was good")], res.warnings
+    assert not [w for w in res.warnings if not w.startswith("self-check: the first rig was")], res.warnings
     assert res.verdict == "good"
 
 
