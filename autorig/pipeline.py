@@ -295,14 +295,14 @@ class RigResult:
     #: None where the format has no unit. Only the glTF output is scaled by it
     #: (:attr:`gltf_scale`): glTF's unit is the metre.
     unit_meters: float | None = None
+    #: the self-check of the rig (:class:`autorig.selfcheck.stage.SelfCheck`), or None when off
+    selfcheck: object = None
 
     @property
     def gltf_scale(self) -> float:
         """The factor the glTF output's positions get so that they are in metres (1 when
         the input's unit is unknown: such files are taken as metres)."""
         return float(self.unit_meters) if self.unit_meters else 1.0
-    #: the self-check of the rig (:class:`autorig.selfcheck.stage.SelfCheck`), or None when off
-    selfcheck: object = None
 
     @property
     def verdict(self) -> str | None:
