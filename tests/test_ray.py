@@ -271,3 +271,30 @@ def test_transfer_sends_the_companions_an_input_names(tmp_path):
     named = {b["uri"] for b in doc["buffers"]} | {i["uri"] for i in doc.get("images", []) if "uri" in i}
     assert sorted(gltf) == sorted({"hero.gltf"} | named) and "unrelated.png" not in gltf
     assert idx.payload(str(tmp_path / "missing.obj")) == {}
+
+
+def test_large_batch_rewrites_the_summary_less_often(tmp_path, monkeypatch):
+    """run_batch with a runner (as --ray passes): every row lands in summary.csv, but when a rewrite
+    is slow (as at tens of thousands of rows) it is not repeated after every input."""
+    from autorig.commands import rig_batch
+
+    calls = []
+    real = rig_batch.write_summary
+
+    def slow_write(path, rows):
+        calls.append(len(rows))
+        time.sleep(0.02)
+        real(path, rows)
+
+    monkeypatch.setattr(rig_batch, "write_summary", slow_write)
+    inputs = [str(tmp_path / f"m{i:03d}.obj") for i in range(300)]
+
+    def runner(todo, options, record, note):
+        for t in todo:  # results arriving faster than a rewrite
+            record(rig_batch.Row(t.input, t.output, "ok", 10, 0.001))
+
+    rows, summary = rig_batch.run_batch(inputs, tmp_path / "out", {}, progress=False, runner=runner)
+    assert [r.status for r in rows] == ["ok"] * 300
+    got = rig_batch.read_summary(summary)
+    assert [Path(r["input"]).name for r in got] == [Path(i).name for i in inputs]
+    assert calls[-1] == 300 and 2 <= len(calls) < 30, len(calls)

@@ -13,7 +13,8 @@
   ``--overwrite``; its row is rebuilt from that report.
 * ``--jobs N`` worker processes (spawned), each loading the networks once.
 * ``OUT/summary.csv``: input, output, status, verdict, score, vertices, seconds, warnings, error;
-  rewritten after every input, so an interrupted batch leaves a true summary of what it did.
+  rewritten after every input (on a batch so large that a rewrite takes long, once 10x its cost
+  has passed) and at the end, so an interrupted batch leaves a true summary of what it did.
   ``verdict`` and ``score`` are the self-check's (:mod:`autorig.selfcheck`): ``good``, ``check``
   or ``failed``, empty for an input that was not rigged.
 * A failed input is recorded and the batch goes on; the exit code is 1 when any failed
@@ -246,8 +247,17 @@ def run_batch(inputs: list[str], outdir: str | Path, options: dict, jobs: int = 
     order = [t.output for t in tasks]
     summary = outdir / SUMMARY
 
-    def flush() -> None:
+    cost = {"last_end": 0.0, "seconds": 0.0}
+
+    def flush(force: bool = True) -> None:
+        # Each rewrite costs time in proportion to the rows (seconds at 50,000), so on a large
+        # batch it waits until 10x its own cost has passed: at most a tenth of the driver's time.
+        now = time.perf_counter()
+        if not force and now - cost["last_end"] < 10.0 * cost["seconds"]:
+            return
         write_summary(summary, [rows[k] for k in order if k in rows] + extra)
+        cost["last_end"] = time.perf_counter()
+        cost["seconds"] = cost["last_end"] - now
 
     flush()
     bar = tqdm(total=len(todo), unit="mesh", desc="rigging", file=sys.stderr, disable=not progress or not todo,
@@ -259,7 +269,7 @@ def run_batch(inputs: list[str], outdir: str | Path, options: dict, jobs: int = 
             msg = row.error if Path(row.input).name in row.error else f"{row.input}: {row.error}"
             bar.write(f"autorig: error: {msg}", file=sys.stderr)
         bar.update(1)
-        flush()
+        flush(force=False)
 
     try:
         if runner is not None:
