@@ -66,13 +66,22 @@ def connect(address: str | None) -> Connection:
     started = False
     if not ray.is_initialized():
         addr = None if address in (None, "", "auto") else address
+        # A local instance started here runs its workers at normal priority, as --jobs does:
+        # Ray's default (worker_niceness 15) makes them yield to everything else on the
+        # machine. The raylet reads this when it starts; a running cluster keeps its own.
+        niceness_set = "RAY_worker_niceness" not in os.environ
+        if niceness_set:
+            os.environ["RAY_worker_niceness"] = "0"
         try:
             # ERROR: Ray's start-up notes (a local instance, token authentication) would
             # scatter over the progress bar; the workers' own output stays in Ray's logs.
-            ray.init(address=addr, logging_level=logging.ERROR, log_to_driver=False)
+            ray.init(address=addr, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False)
         except Exception as e:  # noqa: BLE001 - ConnectionError, ValueError, RuntimeError, ...
             where = f"at {address}" if addr else "(RAY_ADDRESS, a running instance or a new local one)"
             raise InputError(f"cannot connect to a Ray cluster {where}: {' '.join(str(e).split()) or type(e).__name__}")
+        finally:
+            if niceness_set:
+                os.environ.pop("RAY_worker_niceness", None)
         started = True
     cpus = float(ray.cluster_resources().get("CPU", 0.0))
     return Connection(started, cpus)
@@ -114,7 +123,8 @@ def loss_message(e: BaseException) -> str:
 def run_on_actors(actor_class: type, init_args: tuple, items: list, method: str,
                   args_of: Callable[[Any], tuple], on_result: Callable[[Any, Any], None],
                   on_lost: Callable[[Any, str], None], *, workers: int, num_cpus: float,
-                  on_retry: Callable[[Any, str], None] | None = None, attempts: int = 2) -> None:
+                  on_retry: Callable[[Any, str], None] | None = None,
+                  on_abandon: Callable[[Any], None] | None = None, attempts: int = 2) -> None:
     """Run ``actor.<method>(*args_of(item))`` for every item on ``workers`` actors.
 
     ``actor_class`` is a plain class (made a Ray actor here, ``num_cpus`` each) built with
@@ -126,7 +136,8 @@ def run_on_actors(actor_class: type, init_args: tuple, items: list, method: str,
     ``on_retry(item, reason)`` hears of each retry. An exception the method itself raises
     is ``on_lost`` at once (the methods autorig runs catch their own errors; this is a bug).
 
-    Ctrl-C (or any exception from a callback) kills the actors and propagates.
+    Ctrl-C (or any exception from a callback) kills the actors, calls ``on_abandon(item)``
+    for each item they held, and propagates.
     """
     import ray
 
@@ -208,9 +219,15 @@ def run_on_actors(actor_class: type, init_args: tuple, items: list, method: str,
         for item in queue:  # no worker could be started for these
             on_lost(item, "no Ray worker could be started for it")
         queue.clear()
-    finally:
+    except BaseException:
         for a in actors:
             retire(a)
+        if on_abandon is not None:
+            for _, item in busy.values():
+                on_abandon(item)
+        raise
+    for a in actors:
+        retire(a)
 
 
 def host_tag() -> str:

@@ -2,7 +2,7 @@
 """Benchmark the rigging pipeline: per-stage medians, fresh-process cost, batch throughput, peak RSS.
 
     python scripts/benchmark_pipeline.py [--sizes 8200] [--repeat 5] [--fresh 5] [--fresh-sizes 8200,6000]
-                                         [--batch 24] [--jobs 2]
+                                         [--batch 24] [--jobs 2] [--ray [--ray-rounds 2]]
                                          [--baseline-src DIR] [--weights DIR] [--json FILE]
 
 The input is made here, so the benchmark runs on a fresh machine: an anny body (the
@@ -41,6 +41,15 @@ the time between the J-th and the last completion (report.json times), which is 
 a batch large enough to hide the start-up tends to; and the CPU seconds per mesh (user +
 system of the command and its workers, start-up included), which move much less with
 the load. Peak RSS is the largest process of each run (for J > 1: the largest worker).
+
+**Ray** (``--ray``, the ``ray`` extra): the same batch, ``--jobs J`` and ``--ray --ray-workers J``
+(a local Ray instance the command starts and ends), alternating for ``--ray-rounds`` rounds;
+medians per mode. Ray's overhead per mesh is the ratio of the amortised seconds per mesh,
+``--ray`` over ``--jobs J``, minus one (the start-up of the Ray instance is in the whole
+batch only). From the measured core-seconds per mesh under Ray (J / its amortised
+throughput) it prints an *estimate* of the throughput of N nodes x C cores, assuming each
+core runs one worker at the speed measured here and that the driver, the network and the
+storage keep up: a figure to plan with, not a measurement.
 
 Timings on a shared machine move with its load: the CPU, core count and load average
 are printed with every section; compare the ratios of one run, not figures across runs.
@@ -313,29 +322,80 @@ def make_batch(n_meshes: int, size: int, folder: Path) -> None:
 def batch(args, td: Path) -> list[dict]:
     src = td / "batch-in"
     make_batch(args.batch, args.batch_size, src)
-    extra = ["--format", "glb,json"] + (["--weights", args.weights] if args.weights else [])
     rows = []
     for j in sorted({1, args.jobs}):
         for name, tree in _variants(args):
-            out = td / f"batch-{name}-j{j}"
-            t_start = time.time()
-            w, rss, rc, cpu_s = _timed_rss(RIG + [str(src), "-o", str(out), "--jobs", str(j)] + extra,
-                                           variant_env(tree), cpu=True)
-            if rc != 0:
-                raise RuntimeError(f"autorig rig FOLDER --jobs {j} ({name}) failed (exit {rc})")
-            done = sorted((p.stat().st_mtime - t_start) for p in out.glob("*/report.json"))
-            if len(done) != args.batch:
-                raise RuntimeError(f"--jobs {j} ({name}): {len(done)} of {args.batch} meshes rigged")
-            steady = (len(done) - j) / (done[-1] - done[j - 1]) if len(done) > j and done[-1] > done[j - 1] \
-                else float("nan")
-            rows.append({"variant": name, "jobs": j, "wall_s": w, "whole_batch_mesh_per_s": args.batch / w,
-                         "amortised_mesh_per_s": steady, "first_done_s": done[j - 1], "peak_rss_mb": rss,
-                         "cpu_s_per_mesh": cpu_s / args.batch,
-                         "load_average": load_average()})
+            r = _batch_run(args, src, td / f"batch-{name}-j{j}", ["--jobs", str(j)], j, variant_env(tree), name)
+            rows.append({"variant": name, "jobs": j, **r})
     return rows
 
 
 # ----------------------------------------------------------------------------------
+
+
+def _batch_run(args, src: Path, out: Path, mode: list[str], j: int, env: dict, label: str) -> dict:
+    """One ``autorig rig FOLDER`` run: wall, throughputs (see the module docstring), RSS, CPU."""
+    extra = ["--format", "glb,json"] + (["--weights", args.weights] if args.weights else [])
+    t_start = time.time()
+    w, rss, rc, cpu_s = _timed_rss(RIG + [str(src), "-o", str(out)] + mode + extra, env, cpu=True)
+    if rc != 0:
+        raise RuntimeError(f"autorig rig FOLDER {' '.join(mode)} ({label}) failed (exit {rc})")
+    done = sorted((p.stat().st_mtime - t_start) for p in out.glob("*/report.json"))
+    if len(done) != args.batch:
+        raise RuntimeError(f"{' '.join(mode)} ({label}): {len(done)} of {args.batch} meshes rigged")
+    steady = (len(done) - j) / (done[-1] - done[j - 1]) if len(done) > j and done[-1] > done[j - 1] \
+        else float("nan")
+    return {"wall_s": w, "whole_batch_mesh_per_s": args.batch / w, "amortised_mesh_per_s": steady,
+            "first_done_s": done[j - 1], "peak_rss_mb": rss, "cpu_s_per_mesh": cpu_s / args.batch,
+            "load_average": load_average()}
+
+
+def ray_batch(args, td: Path) -> dict:
+    """``--jobs J`` against ``--ray --ray-workers J`` on one folder, alternating rounds."""
+    src = td / "batch-in"
+    if not src.is_dir():
+        make_batch(args.batch, args.batch_size, src)
+    j = args.jobs
+    env = variant_env(None)
+    runs: dict[str, list[dict]] = {"jobs": [], "ray": []}
+    for r in range(args.ray_rounds):
+        order = ["jobs", "ray"] if r % 2 == 0 else ["ray", "jobs"]
+        for mode in order:
+            # "local": a fresh instance each run, never one left running on this machine.
+            flags = ["--jobs", str(j)] if mode == "jobs" else ["--ray=local", "--ray-workers", str(j)]
+            runs[mode].append(_batch_run(args, src, td / f"raycmp-{mode}-{r}", flags, j, env, mode))
+    med = {m: {k: statistics.median(x[k] for x in rs) for k in rs[0] if k != "load_average"}
+           for m, rs in runs.items()}
+    return {"jobs": j, "rounds": args.ray_rounds, "runs": runs, "median": med,
+            "overhead_per_mesh": med["jobs"]["amortised_mesh_per_s"] / med["ray"]["amortised_mesh_per_s"] - 1.0,
+            "core_s_per_mesh": j / med["ray"]["amortised_mesh_per_s"]}
+
+
+def print_ray(rb: dict, args) -> None:
+    j = rb["jobs"]
+    print(f"\nray: {args.batch} meshes of about {args.batch_size} vertices, --jobs {j} against --ray --ray-workers "
+          f"{j} (a local instance), medians of {rb['rounds']} alternating rounds")
+    print(f"{'mode':<8}{'wall s':>8}{'whole mesh/s':>14}{'amortised mesh/s':>18}{'1st J done s':>14}"
+          f"{'CPU s/mesh':>12}{'peak RSS MB':>13}")
+    for mode, m in rb["median"].items():
+        print(f"{mode:<8}{m['wall_s']:>8.1f}{m['whole_batch_mesh_per_s']:>14.2f}{m['amortised_mesh_per_s']:>18.2f}"
+              f"{m['first_done_s']:>14.1f}{m['cpu_s_per_mesh']:>12.2f}{m['peak_rss_mb']:>13.0f}")
+    print("(ray's CPU s/mesh counts the command and the Ray processes it waited for; the workers Ray's raylet "
+          "starts may be missing from it)")
+    for mode, rs in rb["runs"].items():
+        print(f"  {mode} rounds, amortised mesh/s: " + ", ".join(f"{x['amortised_mesh_per_s']:.2f}" for x in rs)
+              + "; load averages: " + "; ".join(x["load_average"] for x in rs))
+    ov = rb["overhead_per_mesh"]
+    print(f"Ray's overhead per mesh (amortised s/mesh, --ray over --jobs {j}, minus 1): {100 * ov:+.1f}% -> "
+          f"{'met' if ov <= 0.10 else 'NOT met'} (target <= 10%)")
+    c = rb["core_s_per_mesh"]
+    print(f"\nESTIMATE, not a measurement: {c:.2f} core-seconds per mesh under Ray on this machine ({j} workers / "
+          f"the amortised throughput), one worker per core, linear in the cores, the driver, network and storage "
+          f"keeping up:")
+    cores = [int(x) for x in args.estimate_cores.split(",") if x.strip()]
+    print(f"{'nodes':>6}" + "".join(f"{f'x {k} cores: mesh/s':>22}{'50k meshes h':>14}" for k in cores))
+    for n in (1, 2, 4, 8, 16):
+        print(f"{n:>6}" + "".join(f"{n * k / c:>22.1f}{50000 / (n * k / c) / 3600:>14.2f}" for k in cores))
 
 
 def _ratio(a: float, b: float) -> str:
@@ -354,6 +414,10 @@ def main() -> int:
     ap.add_argument("--batch", type=int, default=24, help="meshes in the batch runs; 0 skips them (default: 24)")
     ap.add_argument("--batch-size", type=int, default=8200, help="vertices of each batch mesh (default: 8200)")
     ap.add_argument("--jobs", type=int, default=2, help="workers of the parallel batch run (default: 2)")
+    ap.add_argument("--ray", action="store_true",
+                    help="also compare the batch on a local Ray instance with --jobs J (needs the ray extra)")
+    ap.add_argument("--ray-rounds", type=int, default=2, help="alternating --jobs/--ray rounds (default: 2)")
+    ap.add_argument("--estimate-cores", default="16,64", help="cores per node in the scaling estimate (default: 16,64)")
     ap.add_argument("--baseline-src", default=None, metavar="DIR",
                     help="source tree of the code to compare with, first on PYTHONPATH for the baseline runs")
     ap.add_argument("--threads", type=int, default=max(1, (os.cpu_count() or 1) - 1),
@@ -372,6 +436,12 @@ def main() -> int:
     if args.baseline_src and not (Path(args.baseline_src) / "autorig" / "__init__.py").is_file():
         print(f"--baseline-src {args.baseline_src}: no autorig package there", file=sys.stderr)
         return 2
+    if args.ray:
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            print("--ray needs the ray extra: pip install -e \".[ray]\"", file=sys.stderr)
+            return 2
     print(f"machine: {machine(args.threads)}")
     print(f"load average at start: {load_average()} (the machine is shared: compare ratios within this run)")
     print(f"baseline: {'the tree ' + args.baseline_src if args.baseline_src else 'this code, overlap off'}")
@@ -451,6 +521,10 @@ def main() -> int:
                   f"{'met' if par['whole_batch_mesh_per_s'] >= 1.0 else 'NOT met'} (whole batch); "
                   f"peak RSS target (<= 1500 MB per worker): {par['peak_rss_mb']:.0f} MB -> "
                   f"{'met' if par['peak_rss_mb'] <= 1500 else 'NOT met'}")
+        if args.ray and args.batch > 0:
+            rb = ray_batch(args, td)
+            report["ray"] = rb
+            print_ray(rb, args)
     print(f"\nload average at end: {load_average()}")
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=2, default=str))

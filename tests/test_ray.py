@@ -53,6 +53,9 @@ def cluster():
     old = os.environ.get("PYTHONPATH")
     os.environ["PYTHONPATH"] = os.pathsep.join([str(REPO), str(HERE)] + ([old] if old else []))
     os.environ.setdefault("OMP_NUM_THREADS", "1")
+    # Normal priority, as autorig.ray_pool.connect starts its local instances (Ray's default of
+    # 15 starves the workers on a busy machine).
+    os.environ.setdefault("RAY_worker_niceness", "0")
     try:
         ray.init(num_cpus=2, include_dashboard=False, logging_level=logging.ERROR, log_to_driver=False,
                  object_store_memory=200 * 2**20)

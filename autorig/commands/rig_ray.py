@@ -282,7 +282,8 @@ def ray_runner(address: str | None, cpus_per_worker: float = 1.0, workers: int |
                 record(Row(t.input, t.output, "failed", error=f"{Path(t.input).name}: {reason}"))
 
             run_on_actors(RigWorker, (options,), list(todo), "rig_bytes" if transfer else "rig", args_of,
-                          on_result, on_lost, workers=n, num_cpus=cpus_per_worker, on_retry=on_retry)
+                          on_result, on_lost, workers=n, num_cpus=cpus_per_worker, on_retry=on_retry,
+                          on_abandon=lambda t: _clean_partial(Path(t.output)))
         finally:
             conn.close()
 
