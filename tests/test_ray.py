@@ -34,9 +34,9 @@ def _env(**extra) -> dict:
                 OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"), **extra)
 
 
-def _cli(*args, env=None):
+def _cli(*args, env=None, cwd=None):
     return subprocess.run([sys.executable, "-m", "autorig", *map(str, args)], capture_output=True, text=True,
-                          env=env or _env(), timeout=900)
+                          env=env or _env(), timeout=900, cwd=cwd)
 
 
 def _rows(out: Path) -> dict[str, dict]:
@@ -92,9 +92,12 @@ def _same_rows(a: dict, b: dict) -> None:
 
 
 def test_rig_ray_matches_jobs(cluster, mixed, tmp_path):
-    """``--ray`` and ``--ray --ray-transfer`` give ``--jobs 2``'s rows and rigged.glb bytes; a rerun skips."""
+    """``--ray`` and ``--ray --ray-transfer`` give ``--jobs 2``'s rows and rigged.glb bytes; a rerun skips.
+    The ``--ray`` run names its paths relative to its working folder, which Ray's workers do not share."""
     jobs = _cli("rig", mixed, "-o", tmp_path / "jobs", "--jobs", "2", *FORMATS)
-    on_ray = _cli("rig", mixed, "-o", tmp_path / "ray", "--ray", cluster, *FORMATS)
+    here = Path(os.path.commonpath([mixed, tmp_path]))
+    rel = {"src": os.path.relpath(mixed, here), "ray": os.path.relpath(tmp_path / "ray", here)}
+    on_ray = _cli("rig", rel["src"], "-o", rel["ray"], "--ray", cluster, *FORMATS, cwd=here)
     sent = _cli("rig", mixed, "-o", tmp_path / "sent", f"--ray={cluster}", "--ray-transfer", *FORMATS)
     for p in (jobs, on_ray, sent):
         assert p.returncode == 1, p.stderr[-3000:]  # garbage.obj failed, the batch went on
@@ -106,13 +109,15 @@ def test_rig_ray_matches_jobs(cluster, mixed, tmp_path):
     for out in ("ray", "sent"):
         got = _rows(tmp_path / out)
         _same_rows(got, want)
-        assert got["walker.obj"]["output"] == str(tmp_path / out / "walker")
+        given = (Path(rel["ray"]), Path(rel["src"])) if out == "ray" else (tmp_path / out, mixed)
+        assert got["walker.obj"]["output"] == str(given[0] / "walker")
+        assert got["walker.obj"]["input"] == str(given[1] / "walker.obj")
         assert sorted(f.name for f in (tmp_path / out).iterdir()) == ["dressed", "summary.csv", "walker"]
         for name in ("walker", "dressed"):
             assert (tmp_path / out / name / "rigged.glb").read_bytes() == \
                 (tmp_path / "jobs" / name / "rigged.glb").read_bytes(), (out, name)
             report = json.loads((tmp_path / out / name / "report.json").read_text())
-            assert report["input"] == str(mixed / f"{name}.obj")  # not the worker's copy
+            assert report["input"] == str(given[1] / f"{name}.obj")  # as given, not the worker's path
     # The texture went over with --ray-transfer: the GLB embeds it (and equals --jobs's above).
     assert json.loads((tmp_path / "sent" / "dressed" / "report.json").read_text())["look"]["images"] >= 1
 

@@ -195,7 +195,9 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
 
         cpus = args.ray_cpus_per_worker
         # A worker on a single reserved CPU shares it with no helper thread (Pipeline.overlap).
-        options.update(threads=ray_threads(cpus, args.threads), overlap=cpus >= 2)
+        options.update(threads=ray_threads(cpus, args.threads), overlap=cpus >= 2,
+                       # absolute: a Ray worker's working folder is not this one
+                       weights=os.path.abspath(args.weights) if args.weights else None)
         runner = ray_runner(args.ray, cpus, args.ray_workers, args.ray_transfer)
     t0 = time.perf_counter()
     rows, summary_path = run_batch(inputs, args.output, options, jobs=args.jobs, overwrite=args.overwrite,

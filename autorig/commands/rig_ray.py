@@ -93,12 +93,17 @@ class RigWorker:
         return host_tag()
 
     def rig(self, task: dict) -> dict:
-        """Rig ``task['input']`` into ``task['output']`` (paths every node sees); the row as a dict."""
+        """Rig ``task['path']`` into ``task['out_path']`` (absolute paths every node sees); the row
+        as a dict, naming the input and output as the driver was given them (``input``, ``output``)."""
         from dataclasses import asdict
 
         from autorig.commands.rig_batch import Task, rig_one
 
-        return asdict(rig_one(Task(task["input"], task["output"])))
+        row = rig_one(Task(task["path"], task["out_path"]))
+        _as_given(row, task, task["path"])
+        if row.status == "ok":
+            _point_report_at(Path(task["out_path"]) / "report.json", task["path"], task["input"])
+        return asdict(row)
 
     def rig_bytes(self, task: dict, files: dict[str, bytes]) -> tuple[dict, dict[str, bytes]]:
         """Rig an input sent as bytes: ``files`` maps paths relative to the input's folder
@@ -118,10 +123,7 @@ class RigWorker:
             here = src / task["name"]
             out = Path(td) / "out" / "rig"
             row = rig_one(Task(str(here), str(out)))
-            row.input, row.output = task["input"], task["output"]
-            # Messages name the input as the driver gave it, as --jobs's rows do.
-            row.error = row.error.replace(str(here), task["input"])
-            row.warnings = row.warnings.replace(str(here), task["input"])
+            _as_given(row, task, str(here))
             back: dict[str, bytes] = {}
             if row.status == "ok":
                 _point_report_at(out / "report.json", str(here), task["input"])
@@ -131,6 +133,14 @@ class RigWorker:
                     if f.is_file() and f.name != OUTPUT_MARKER:
                         back[f.relative_to(out).as_posix()] = f.read_bytes()
             return asdict(row), back
+
+
+def _as_given(row, task: dict, path: str) -> None:
+    """The row names the input and output as the driver was given them, in its messages too,
+    as ``--jobs``'s rows do (the worker saw ``path``: absolute, or its own copy)."""
+    row.input, row.output = task["input"], task["output"]
+    row.error = row.error.replace(path, task["input"])
+    row.warnings = row.warnings.replace(path, task["input"])
 
 
 def _inside(root: Path, rel: str) -> Path:
@@ -255,7 +265,9 @@ def ray_runner(address: str | None, cpus_per_worker: float = 1.0, workers: int |
             index = CompanionIndex()
 
             def args_of(t):
-                job = {"input": t.input, "output": t.output, "name": Path(t.input).name}
+                # Absolute: a worker's working folder is not the driver's.
+                job = {"input": t.input, "output": t.output, "name": Path(t.input).name,
+                       "path": os.path.abspath(t.input), "out_path": os.path.abspath(t.output)}
                 return (job, index.payload(t.input)) if transfer else (job,)
 
             def on_result(t, value) -> None:
