@@ -42,14 +42,17 @@ a batch large enough to hide the start-up tends to; and the CPU seconds per mesh
 system of the command and its workers, start-up included), which move much less with
 the load. Peak RSS is the largest process of each run (for J > 1: the largest worker).
 
-**Ray** (``--ray``, the ``ray`` extra): the same batch, ``--jobs J`` and ``--ray --ray-workers J``
-(a local Ray instance the command starts and ends), alternating for ``--ray-rounds`` rounds;
-medians per mode. Ray's overhead per mesh is the ratio of the amortised seconds per mesh,
-``--ray`` over ``--jobs J``, minus one (the start-up of the Ray instance is in the whole
-batch only). From the measured core-seconds per mesh under Ray (J / its amortised
-throughput) it prints an *estimate* of the throughput of N nodes x C cores, assuming each
-core runs one worker at the speed measured here and that the driver, the network and the
-storage keep up: a figure to plan with, not a measurement.
+**Ray** (``--ray``, the ``ray`` extra; in place of the batch section): the same batch,
+``--jobs J`` and ``--ray --ray-workers J`` (a local Ray instance the command starts and
+ends), alternating for ``--ray-rounds`` rounds; medians per mode. Ray's overhead per mesh
+is measured two ways: the amortised seconds per mesh, ``--ray`` over ``--jobs J``, minus
+one (the start-up of the Ray instance is in the whole batch only), and the workers' idle
+time per mesh (their time from the first rig's start to the last rig's end that was not
+spent in a rig, as summary.csv times them), whose difference over the rig time is much
+less moved by the machine's load. From the CPU seconds per mesh of ``--jobs J``, times one
+plus the larger of the two overheads, it prints an *estimate* of the throughput of N nodes x C cores, assuming
+each core runs one worker at the speed measured here and that the driver, the network and
+the storage keep up: a figure to plan with, not a measurement.
 
 Timings on a shared machine move with its load: the CPU, core count and load average
 are printed with every section; compare the ratios of one run, not figures across runs.
@@ -345,8 +348,19 @@ def _batch_run(args, src: Path, out: Path, mode: list[str], j: int, env: dict, l
         raise RuntimeError(f"{' '.join(mode)} ({label}): {len(done)} of {args.batch} meshes rigged")
     steady = (len(done) - j) / (done[-1] - done[j - 1]) if len(done) > j and done[-1] > done[j - 1] \
         else float("nan")
+    # Worker idle time per mesh: the J workers' time from the first rig's start to the last
+    # rig's end, less the seconds the rigs themselves took (summary.csv, timed in the worker).
+    # Load slows both alike, so it shows the dispatch overhead better than a throughput does.
+    import csv
+
+    with open(out / "summary.csv", newline="") as fh:
+        secs = {Path(r["output"]).name: float(r["seconds"]) for r in csv.DictReader(fh) if r["seconds"]}
+    ends = {p.parent.name: p.stat().st_mtime - t_start for p in out.glob("*/report.json")}
+    first_start = min(ends[k] - secs[k] for k in ends)
+    idle = (j * (max(ends.values()) - first_start) - sum(secs.values())) / len(ends)
     return {"wall_s": w, "whole_batch_mesh_per_s": args.batch / w, "amortised_mesh_per_s": steady,
             "first_done_s": done[j - 1], "peak_rss_mb": rss, "cpu_s_per_mesh": cpu_s / args.batch,
+            "rig_s_per_mesh": sum(secs.values()) / len(secs), "idle_s_per_mesh": idle,
             "load_average": load_average()}
 
 
@@ -366,9 +380,13 @@ def ray_batch(args, td: Path) -> dict:
             runs[mode].append(_batch_run(args, src, td / f"raycmp-{mode}-{r}", flags, j, env, mode))
     med = {m: {k: statistics.median(x[k] for x in rs) for k in rs[0] if k != "load_average"}
            for m, rs in runs.items()}
-    return {"jobs": j, "rounds": args.ray_rounds, "runs": runs, "median": med,
-            "overhead_per_mesh": med["jobs"]["amortised_mesh_per_s"] / med["ray"]["amortised_mesh_per_s"] - 1.0,
-            "core_s_per_mesh": j / med["ray"]["amortised_mesh_per_s"]}
+    ov = med["jobs"]["amortised_mesh_per_s"] / med["ray"]["amortised_mesh_per_s"] - 1.0
+    idle = (med["ray"]["idle_s_per_mesh"] - med["jobs"]["idle_s_per_mesh"]) / med["jobs"]["rig_s_per_mesh"]
+    return {"jobs": j, "rounds": args.ray_rounds, "runs": runs, "median": med, "overhead_per_mesh": ov,
+            "idle_overhead_per_mesh": idle,
+            # CPU seconds (counted for --jobs, start-up included), which move much less with the
+            # load than wall clocks, times the larger of Ray's two overheads where positive
+            "core_s_per_mesh": med["jobs"]["cpu_s_per_mesh"] * (1.0 + max(0.0, ov, idle))}
 
 
 def print_ray(rb: dict, args) -> None:
@@ -376,22 +394,29 @@ def print_ray(rb: dict, args) -> None:
     print(f"\nray: {args.batch} meshes of about {args.batch_size} vertices, --jobs {j} against --ray --ray-workers "
           f"{j} (a local instance), medians of {rb['rounds']} alternating rounds")
     print(f"{'mode':<8}{'wall s':>8}{'whole mesh/s':>14}{'amortised mesh/s':>18}{'1st J done s':>14}"
-          f"{'CPU s/mesh':>12}{'peak RSS MB':>13}")
+          f"{'CPU s/mesh':>12}{'rig s/mesh':>12}{'idle s/mesh':>13}{'peak RSS MB':>13}")
     for mode, m in rb["median"].items():
         print(f"{mode:<8}{m['wall_s']:>8.1f}{m['whole_batch_mesh_per_s']:>14.2f}{m['amortised_mesh_per_s']:>18.2f}"
-              f"{m['first_done_s']:>14.1f}{m['cpu_s_per_mesh']:>12.2f}{m['peak_rss_mb']:>13.0f}")
+              f"{m['first_done_s']:>14.1f}{m['cpu_s_per_mesh']:>12.2f}{m['rig_s_per_mesh']:>12.2f}"
+              f"{m['idle_s_per_mesh']:>13.2f}{m['peak_rss_mb']:>13.0f}")
     print("(ray's CPU s/mesh counts the command and the Ray processes it waited for; the workers Ray's raylet "
           "starts may be missing from it)")
     for mode, rs in rb["runs"].items():
         print(f"  {mode} rounds, amortised mesh/s: " + ", ".join(f"{x['amortised_mesh_per_s']:.2f}" for x in rs)
               + "; load averages: " + "; ".join(x["load_average"] for x in rs))
-    ov = rb["overhead_per_mesh"]
-    print(f"Ray's overhead per mesh (amortised s/mesh, --ray over --jobs {j}, minus 1): {100 * ov:+.1f}% -> "
-          f"{'met' if ov <= 0.10 else 'NOT met'} (target <= 10%)")
+    print("(rig s/mesh: each rig's own seconds in its worker, summary.csv; idle s/mesh: the workers' time from "
+          "the first rig's start to the last one's end not spent in a rig, per mesh)")
+    ov, idle = rb["overhead_per_mesh"], rb["idle_overhead_per_mesh"]
+    spread = {m: (min(x["amortised_mesh_per_s"] for x in rs), max(x["amortised_mesh_per_s"] for x in rs))
+              for m, rs in rb["runs"].items()}
+    print(f"Ray's overhead per mesh (target <= 10%): amortised s/mesh, --ray over --jobs {j}, minus 1: "
+          f"{100 * ov:+.1f}% (the rounds span " + ", ".join(f"{m} {a:.2f}-{b:.2f}" for m, (a, b) in spread.items())
+          + f" mesh/s); extra worker idle time over the rig time: {100 * idle:+.1f}% -> "
+          f"{'met' if max(ov, idle) <= 0.10 else 'NOT met'}")
     c = rb["core_s_per_mesh"]
-    print(f"\nESTIMATE, not a measurement: {c:.2f} core-seconds per mesh under Ray on this machine ({j} workers / "
-          f"the amortised throughput), one worker per core, linear in the cores, the driver, network and storage "
-          f"keeping up:")
+    print(f"\nESTIMATE, not a measurement: {c:.2f} core-seconds per mesh (the CPU seconds per mesh of --jobs {j}, "
+          f"start-up included, times 1 + the larger of Ray's two overheads), one worker per core, linear in the "
+          f"cores, the driver, network and storage keeping up:")
     cores = [int(x) for x in args.estimate_cores.split(",") if x.strip()]
     print(f"{'nodes':>6}" + "".join(f"{f'x {k} cores: mesh/s':>22}{'50k meshes h':>14}" for k in cores))
     for n in (1, 2, 4, 8, 16):
@@ -494,7 +519,7 @@ def main() -> int:
                     p, nw = vs["prev"]["median"], vs["new"]["median"]
                     print(f"ratios prev / new: whole process {_ratio(p['wall_s'], nw['wall_s'])}, "
                           f"report total {_ratio(p['total'], nw['total'])}")
-        if args.batch > 0:
+        if args.batch > 0 and not args.ray:  # with --ray, the comparison below runs --jobs J itself
             br = batch(args, td)
             report["batch"] = br
             print(f"\nbatch: {args.batch} meshes of about {args.batch_size} vertices, autorig rig FOLDER --jobs J "
