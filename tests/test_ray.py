@@ -87,12 +87,13 @@ def mixed(tmp_path_factory):
 def _same_rows(a: dict, b: dict) -> None:
     assert sorted(a) == sorted(b)
     for name in a:
-        for k in ("status", "vertices", "warnings", "error"):
+        for k in ("status", "verdict", "score", "vertices", "warnings", "error"):
             assert a[name][k] == b[name][k], (name, k, a[name][k], b[name][k])
 
 
 def test_rig_ray_matches_jobs(cluster, mixed, tmp_path):
-    """``--ray`` and ``--ray --ray-transfer`` give ``--jobs 2``'s rows and rigged.glb bytes; a rerun skips.
+    """``--ray`` and ``--ray --ray-transfer`` give ``--jobs 2``'s rows (the self-check's verdict and score
+    too) and rigged.glb bytes; a rerun skips.
     The ``--ray`` run names its paths relative to its working folder, which Ray's workers do not share."""
     jobs = _cli("rig", mixed, "-o", tmp_path / "jobs", "--jobs", "2", *FORMATS)
     here = Path(os.path.commonpath([mixed, tmp_path]))
@@ -299,7 +300,7 @@ def test_large_batch_rewrites_the_summary_less_often(tmp_path, monkeypatch):
 
     def runner(todo, options, record, note):
         for t in todo:  # results arriving faster than a rewrite
-            record(rig_batch.Row(t.input, t.output, "ok", 10, 0.001))
+            record(rig_batch.Row(t.input, t.output, "ok", vertices=10, seconds=0.001))
 
     rows, summary = rig_batch.run_batch(inputs, tmp_path / "out", {}, progress=False, runner=runner)
     assert [r.status for r in rows] == ["ok"] * 300
