@@ -42,6 +42,15 @@ import numpy as np
 from autorig.errors import InputError
 from autorig.geometry.mesh_ops import weld
 from autorig.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
+from autorig.stages import (  # noqa: F401 - the stage types are part of the pipeline's interface
+    OUTSIDE_TOLERANCE,
+    BindSkeleton,
+    BoneDistances,
+    Joints,
+    Rotations,
+    SDFStage,
+    Weights,
+)
 
 # ----------------------------------------------------------------------------------
 # Errors and exit codes
@@ -169,73 +178,6 @@ class PreparedMesh:
         if self.base_verts is None:
             self.base_verts, self.base_faces = self.net_verts, self.faces
             self.base_index = np.arange(len(self.net_verts))
-
-
-@dataclass
-class SDFStage:
-    """Stage 2: the SDF of the working mesh in the network frame (``sdf``: SDFGrid)."""
-
-    sdf: object
-    inside_voxels: int
-
-
-@dataclass
-class Joints:
-    """Stage 3: predicted posed joints (22, 3), network frame; ``confidence`` (22,) peak probability.
-
-    ``given``: (22,) bool, the joints fixed by hand (``--joints``; kept exactly), or None;
-    ``automatic``: (22, 3) the joints JointNet decoded before the given ones were applied, or None.
-    """
-
-    positions: np.ndarray
-    confidence: np.ndarray
-    given: np.ndarray | None = None
-    automatic: np.ndarray | None = None
-    #: the test-time views one by one (:class:`ViewReadout`, for the self-check), or None
-    readout: object = None
-
-
-@dataclass
-class Rotations:
-    """Stage 4: predicted global rotations (22, 3, 3), bind -> posed."""
-
-    global_rot: np.ndarray
-
-
-@dataclass
-class BindSkeleton:
-    """Stage 5: the bind (T-pose) skeleton consistent with the posed joints and rotations.
-
-    Attributes:
-        bind_joints: (22, 3) network frame, before the ground shift of :class:`Unposed`.
-        posed_joints: (22, 3) network frame.
-    """
-
-    bind_joints: np.ndarray
-    posed_joints: np.ndarray
-
-
-@dataclass
-class BoneDistances:
-    """Stage 6: volumetric geodesic distance (W, 26) from working-mesh vertices to each bone."""
-
-    values: np.ndarray
-
-
-@dataclass
-class Weights:
-    """Stage 7: skin weights.
-
-    Attributes:
-        raw: (W, 22) SkinNet probabilities on the working mesh.
-        work: (W, 22) filtered working-mesh weights.
-        full: (V, 22) filtered weights on every original vertex (``work`` when not decimated;
-            None between :meth:`Pipeline.skin` and :meth:`Pipeline.transfer` otherwise).
-    """
-
-    raw: np.ndarray
-    work: np.ndarray
-    full: np.ndarray | None
 
 
 @dataclass
@@ -503,9 +445,6 @@ def _timed(timings: dict, name: str):
 # The pipeline
 # ----------------------------------------------------------------------------------
 
-#: SDF at a predicted joint above this plus one voxel (network units: fraction of the
-#: largest extent) means the joint lies outside the volume.
-OUTSIDE_TOLERANCE = 0.02
 #: Left/right bone length ratio above this is reported as an asymmetric skeleton.
 ASYMMETRY_RATIO = 1.5
 #: A vertex whose blended skinning matrix has |det| below this is bound rigidly to its

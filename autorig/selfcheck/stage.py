@@ -130,7 +130,7 @@ class SelfCheckStage:
         self.try_all, self.tried = bool(try_all), []
         self.topo = CheckTopology.of(prep)
         self.view_peaks, self.view_radius = view_peaks, VIEW_AGREE_VOXELS * heatmap_voxel
-        from autorig.pipeline import OUTSIDE_TOLERANCE
+        from autorig.stages import OUTSIDE_TOLERANCE
 
         self.outside_tol = OUTSIDE_TOLERANCE + float(sdf.sdf.spec.voxel_size)
 
@@ -158,7 +158,7 @@ class SelfCheckStage:
     def repair(self, att: Attempt) -> None:
         """Re-solve flung vertices' weights and unpose again while fewer faces stay stretched and
         the verdict's score does not drop (a repair that opens folds elsewhere is not kept)."""
-        from autorig.pipeline import Weights
+        from autorig.stages import Weights
         from autorig.selfcheck.repair import repair_weights
 
         t, prep = self.topo, self.prep
@@ -190,7 +190,7 @@ class SelfCheckStage:
 
     def candidate(self, name: str, first: Attempt) -> Attempt | None:
         """The named candidate of the second try (:data:`CANDIDATES`), or None where it does not apply."""
-        from autorig.pipeline import Joints, Rotations, Weights
+        from autorig.stages import Joints, Rotations, Weights
 
         p, prep, sdf = self.pipe, self.prep, self.sdf
         j0 = first.joints
