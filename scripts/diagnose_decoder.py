@@ -123,6 +123,9 @@ def main(argv=None) -> int:
         state = load_checkpoint(args.checkpoint, net="jointnet")
         model = load_model(state)
         dec = dict(model.decode)
+        if dec.get("canonical"):
+            raise AutorigError("a labelled-sides JointNet (decode.canonical) is read by argmax in its canonical "
+                               "turn: this diagnosis of the skeleton decoder does not apply")
         facing_net = None
         if args.facing:
             from autorig.models import load_facingnet

@@ -195,6 +195,9 @@ def main(argv=None) -> int:
         state = load_checkpoint(path, net="jointnet")
         model = load_model(state)
         base = dict(model.decode)
+        if base.get("canonical"):
+            # a labelled-sides network is read by argmax in its canonical turn: no skeleton decoder to tune
+            raise AutorigError(f"{path}: a labelled-sides JointNet (decode.canonical) has no decoder to tune")
         R = int(model.hparams["resolution"])
         shards = list_shards(args.data, args.split)
         ds = JointNetDataset(shards, resolution=R,
