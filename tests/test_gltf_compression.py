@@ -300,6 +300,15 @@ def assert_same_accessors(a: GltfDocument, b: GltfDocument):
         assert x.dtype == y.dtype and np.array_equal(x, y), k
 
 
+def _pack_and_decode(exe: str, plain, folder, command: str, *options: str):
+    """``plain`` compressed by ``gltf-transform COMMAND`` into ``folder``, and gltf-transform's own decoding
+    of that file back to plain buffers (``copy``): (packed, decoded) paths."""
+    packed, decoded = folder / f"{command}.glb", folder / "decoded.glb"
+    run_gltf_transform(exe, command, str(plain), str(packed), *options)
+    run_gltf_transform(exe, "copy", str(packed), str(decoded))
+    return packed, decoded
+
+
 @pytest.fixture(scope="module")
 def meshopt_character(tmp_path_factory):
     """A hermetic rigged character, its GLB, and the same file quantized and meshopt-
@@ -316,11 +325,7 @@ def meshopt_character(tmp_path_factory):
     verts, faces, weights, bind = make_character(rings=6)
     plain = d / "plain.glb"
     write_rigged_glb(plain, verts, faces, weights, bind, [make_animation("wave", 12, 30.0, 1)])
-    packed = d / "meshopt.glb"
-    run_gltf_transform(exe, "meshopt", str(plain), str(packed), "--level", "high")
-    decoded = d / "decoded.glb"
-    run_gltf_transform(exe, "copy", str(packed), str(decoded))
-    return plain, packed, decoded
+    return (plain, *_pack_and_decode(exe, plain, d, "meshopt", "--level", "high"))
 
 
 def test_meshopt_file_decodes_exactly_as_meshoptimizer_does(meshopt_character):
@@ -428,12 +433,7 @@ def draco_character(meshopt_character, tmp_path_factory):
     """The same hermetic character Draco-compressed by gltf-transform (Google's encoder)."""
     exe = gltf_transform()
     plain = meshopt_character[0]
-    d = tmp_path_factory.mktemp("draco")
-    packed = d / "draco.glb"
-    run_gltf_transform(exe, "draco", str(plain), str(packed))
-    decoded = d / "decoded.glb"
-    run_gltf_transform(exe, "copy", str(packed), str(decoded))
-    return plain, packed, decoded
+    return (plain, *_pack_and_decode(exe, plain, tmp_path_factory.mktemp("draco"), "draco"))
 
 
 def test_draco_file_decodes_as_dracos_own_decoder_does(draco_character):
