@@ -1,0 +1,84 @@
+"""The whole pipeline with a labelled-sides JointNet (``decode.canonical``): FacingNet's facing picks
+the quarter turn, the network reads the turned grid, and the joints come back in the mesh's frame.
+
+The networks are the tiny trained ones of ``_rig_helpers`` with the JointNet's decoder switched to the
+canonical reading and a FacingNet of random weights beside it. For any weights the reading is
+equivariant (``tests/test_canonical_sides.py`` proves it on logits); here the same must hold end to end,
+through normalisation, voxelisation, FacingNet's eight views, the turn and the decoder: a mirrored mesh
+gives the mirrored skeleton with its sides swapped, and a mesh turned by a quarter turn gives the turned
+skeleton. A frame mix-up anywhere on that path (a facing in the wrong frame, a turn undone the wrong
+way, sides not swapped back) breaks one of them.
+"""
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+import torch
+
+from _rig_helpers import humanoid, tiny_weights
+
+from autorig.skeleton import FLIP_PERMUTATION
+
+
+@pytest.fixture(scope="module")
+def canonical_weights(tmp_path_factory):
+    from autorig.models.facingnet import FacingNet
+    from autorig.train.checkpoint import load_checkpoint, make_state, save_checkpoint
+
+    src = tiny_weights()
+    out = tmp_path_factory.mktemp("canonical-weights")
+    for name in ("rotnet.pt", "skinnet.pt"):
+        shutil.copy(src / name, out / name)
+    st = load_checkpoint(src / "jointnet.pt", net="jointnet")
+    st["config"] = {**st["config"], "decode": {"method": "argmax", "canonical": True, "mirror_tta": True}}
+    save_checkpoint(out / "jointnet.pt", st)
+    torch.manual_seed(0)
+    fn = FacingNet(width=4, hidden=16, resolution=32).eval()
+    save_checkpoint(out / "facingnet.pt", make_state(net="facingnet", model=fn, step=0, epoch=0,
+                                                     config={"net": "facingnet", "model": dict(fn.hparams)}))
+    return out
+
+
+def _rig(weights, verts, faces):
+    from autorig.pipeline import Pipeline
+
+    return Pipeline(weights=weights).run((verts, faces), up_axis="Y")
+
+
+def test_a_canonical_jointnet_without_facingnet_is_one_clear_error(canonical_weights, tmp_path):
+    from autorig.errors import InputError
+
+    for name in ("jointnet.pt", "rotnet.pt", "skinnet.pt"):
+        shutil.copy(canonical_weights / name, tmp_path / name)
+    c = humanoid("walk", n=2000)
+    with pytest.raises(InputError, match="facingnet.pt"):
+        _rig(tmp_path, c.verts, c.faces)
+
+
+def test_a_mirrored_mesh_gives_the_mirrored_skeleton_with_sides_swapped(canonical_weights):
+    c = humanoid("walk", n=3000, yaw=30.0)
+    m = np.array([-1.0, 1.0, 1.0])
+    base = _rig(canonical_weights, c.verts, c.faces)
+    mir = _rig(canonical_weights, c.verts * m, c.faces[:, ::-1])
+    height = np.ptp(c.verts[:, 1])
+    err = np.linalg.norm(mir.posed_joints[list(FLIP_PERMUTATION)] * m - base.posed_joints, axis=-1) / height
+    assert err.max() < 1e-3, err.round(4)
+    # not trivially so: the skeleton is not itself mirror-symmetric (walking, turned by 30 degrees)
+    assert (np.linalg.norm(base.posed_joints * m - base.posed_joints, axis=-1) / height).max() > 0.05
+
+
+@pytest.mark.parametrize("k", [1, 2])
+def test_a_mesh_turned_by_quarter_turns_gives_the_turned_skeleton(canonical_weights, k):
+    c = humanoid("walk", n=3000, yaw=20.0)
+    a = np.pi / 2 * k
+    R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    base = _rig(canonical_weights, c.verts, c.faces)
+    turned = _rig(canonical_weights, c.verts @ R.T, c.faces)
+    height = np.ptp(c.verts[:, 1])
+    err = np.linalg.norm(turned.posed_joints - base.posed_joints @ R.T, axis=-1) / height
+    # Half a 32^3 voxel, not 1e-3 as for the mirror: the voxeliser itself is not exactly equivariant to
+    # turns (the turned mesh's SDF differs by up to 0.65 voxel in places; measured 0.006 H at most on the
+    # joints). A turn undone the wrong way, or a facing in the wrong frame, moves joints by tenths of H.
+    assert err.max() < 0.015, err.round(4)
