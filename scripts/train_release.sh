@@ -37,8 +37,9 @@
 #      beside it FacingNet fine-tuned on the same data (its facing picks the turn at inference). Trained to
 #      convergence over several sessions: a session that ends mid-run commits each run's last.pt and
 #      metrics.csv under training/ (scripts/training_state.sh save), and a new machine restores them
-#      (restore, done here) and resumes. RotNet and SkinNet on its predictions and the export follow once
-#      the JointNet curve has flattened.
+#      (restore, done here) and resumes. Then RotNet and SkinNet are fine-tuned on its predictions and the
+#      four networks exported to RUNS/sides/export; they ship (copied to autorig/weights) only where the
+#      validation split says they beat the shipped release (docs/training.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
@@ -265,4 +266,41 @@ if [[ " $STAGES " == *" sides "* ]]; then
     data.root="$DATA" out_dir="$R8/jointnet" threads="$THREADS" train.init_from="$R8/init/jointnet.pt" train.epochs=8 \
     train.val_every_steps=500 train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
   wait "$fn"
+  # the JointNet the trainer chose on validation (its decoder is the profile's argmax: nothing to tune),
+  # and FacingNet's best, whose facing turns the grid at inference
+  [ -f "$R8/jointnet/tuned.pt" ] || cp "$R8/jointnet/best.pt" "$R8/jointnet/tuned.pt"
+  FN="$R8/facingnet/best.pt"
+  for net in rotnet skinnet; do
+    [ -f "$R8/init/$net.pt" ] || cp "${PREV_WEIGHTS:-autorig/weights}/$net.pt" "$R8/init/$net.pt"
+  done
+  # its own predictions on the training and validation splits (read as the pipeline reads: FacingNet's
+  # turn and the mirrored view), two halves in parallel on the two cores, then assembled
+  for split in train val; do
+    for part in 0/2 1/2; do
+      python scripts/predict_joints.py --checkpoint "$R8/jointnet/tuned.pt" --facing "$FN" --data "$DATA" \
+        --split "$split" --part "$part" --out "$R8/pred_$split.npz" --threads 1 &
+    done
+    wait
+    python scripts/predict_joints.py --checkpoint "$R8/jointnet/tuned.pt" --facing "$FN" --data "$DATA" \
+      --split "$split" --out "$R8/pred_$split.npz"
+    for part in 0/2 1/2; do
+      python scripts/predicted_features.py --predictions "$R8/pred_$split.npz" --data "$DATA" --split "$split" \
+        --part "$part" --out "$R8/features_$split" &
+    done
+    wait
+  done
+  # RotNet and SkinNet fine-tuned from the shipped ones on those predictions (RotNet: its joints as inputs;
+  # SkinNet: bone distances of the predicted skeleton half of the time, GT targets), side by side
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R8/rotnet") \
+    data.root="$DATA" out_dir="$R8/rotnet" threads=1 train.epochs=60 \
+    train.init_from="$R8/init/rotnet.pt" augment.noise_std=0.04 augment.predictions="$R8/pred_train.npz" &
+  rn=$!
+  python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R8/skinnet") \
+    data.root="$DATA" out_dir="$R8/skinnet" threads=1 train.epochs=2 train.lr=1.5e-3 \
+    train.init_from="$R8/init/skinnet.pt" train.val_every_steps=500 \
+    augment.predicted_features="$R8/features_train" augment.prediction_prob=0.5 \
+    augment.val_predicted_features="$R8/features_val" train.best_metric=valpf/kind_mean/l1
+  wait "$rn"
+  python scripts/export_weights.py --jointnet "$R8/jointnet/tuned.pt" --rotnet "$R8/rotnet/best.pt" \
+    --skinnet "$R8/skinnet/best.pt" --facingnet "$FN" --rotnet-views 4 --out "$R8/export"
 fi
