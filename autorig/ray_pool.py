@@ -19,6 +19,56 @@ from autorig.errors import InputError
 RAY_EXTRA_HINT = "--ray needs Ray: pip install -e \".[ray]\" (or pip install \"ray>=2.10\")"
 
 
+def add_ray_options(p, *, task: str, address_help: str, transfer: bool = False) -> None:
+    """``--ray [ADDRESS]``, ``--ray-cpus-per-worker``, ``--ray-workers`` (and ``--ray-transfer``) on an
+    argparse parser, one definition for every command that spreads work over Ray.
+
+    Args:
+        task: what the cluster does, completing "TASK on a Ray cluster" (e.g. "rig the batch").
+        address_help: where to put ``--ray`` so that it does not swallow the next argument.
+        transfer: whether the command can send inputs and outputs by value (``--ray-transfer``).
+    """
+    g = p.add_argument_group("Ray (the ray extra: pip install -e \".[ray]\")")
+    g.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
+                   help=f"{task} on a Ray cluster: HOST:PORT of its head, ray://HOST:10001, or auto (the "
+                        f"default): RAY_ADDRESS, else a running local instance, else a new one. {address_help}")
+    g.add_argument("--ray-cpus-per-worker", type=float, default=1.0, metavar="N",
+                   help="CPUs each Ray worker reserves; also its torch threads (default: 1)")
+    g.add_argument("--ray-workers", type=int, default=None, metavar="N",
+                   help="Ray workers, each set up once (default: as many as the cluster's CPUs hold)")
+    if transfer:
+        g.add_argument("--ray-transfer", action="store_true",
+                       help="send each input's bytes to the worker and the output folder back, for clusters "
+                            "without shared storage")
+
+
+def ray_option_error(args, *, local_option: str, swallowed: Callable[[str], bool]) -> str | None:
+    """The usage error of :func:`add_ray_options`' options, or None (checked before anything is read).
+
+    Args:
+        args: the parsed namespace.
+        local_option: the command's own parallelism option (``--jobs``, ``--workers``) that ``--ray``
+            replaces, given when it was set; None when it was not.
+        swallowed: whether ``--ray``'s value is really the next argument (an input, an override).
+    """
+    address = getattr(args, "ray", None)
+    workers, cpus = getattr(args, "ray_workers", None), getattr(args, "ray_cpus_per_worker", 1.0)
+    given = [f for f, v in (("--ray-transfer", getattr(args, "ray_transfer", False)),
+                            ("--ray-workers", workers is not None), ("--ray-cpus-per-worker", cpus != 1.0)) if v]
+    if address is None:
+        return f"{', '.join(given)} only go{'es' if len(given) == 1 else ''} with --ray" if given else None
+    if local_option:
+        return f"{local_option} and --ray do not go together (--ray-workers sets the Ray workers)"
+    if swallowed(address):
+        return (f"--ray took {address!r} as the cluster's address; write --ray=ADDRESS or put --ray after "
+                "the other arguments")
+    if workers is not None and workers < 1:
+        return f"--ray-workers must be at least 1, got {workers}"
+    if not cpus > 0:
+        return f"--ray-cpus-per-worker must be positive, got {cpus:g}"
+    return None
+
+
 def require_ray():
     """The ``ray`` module, or :class:`InputError` naming the extra to install."""
     try:

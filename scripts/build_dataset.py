@@ -31,26 +31,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--splits", default=None, metavar="S[,S]",
                     help="build only these splits' characters, e.g. val,test (same shards as a full build)")
     ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
-                    help="build on a Ray cluster: HOST:PORT of its head, ray://HOST:10001, or auto (the default): "
-                         "RAY_ADDRESS, else a running local instance, else a new one; write --ray=ADDRESS before "
-                         "overrides")
-    ap.add_argument("--ray-cpus-per-worker", type=float, default=1.0, metavar="N",
-                    help="CPUs each Ray worker reserves (default: 1)")
-    ap.add_argument("--ray-workers", type=int, default=None, metavar="N",
-                    help="Ray workers (default: as many as the cluster's CPUs hold)")
+    from autorig.ray_pool import add_ray_options, ray_option_error
+
+    add_ray_options(ap, task="build", address_help="Write --ray=ADDRESS before overrides")
     ap.add_argument("overrides", nargs="*", help="key=value config overrides")
     args = ap.parse_args(argv)
-    if args.ray is None and (args.ray_workers is not None or args.ray_cpus_per_worker != 1.0):
-        ap.error("--ray-workers and --ray-cpus-per-worker only go with --ray")
-    if args.ray is not None:
-        if args.workers is not None:
-            ap.error("--workers and --ray do not go together (--ray-workers sets the Ray workers)")
-        if "=" in args.ray:
-            ap.error(f"--ray took the override {args.ray!r} as the cluster's address; write --ray=ADDRESS or put "
-                     "--ray after the overrides")
-        if args.ray_workers is not None and args.ray_workers < 1:
-            ap.error(f"--ray-workers must be at least 1, got {args.ray_workers}")
+    err = ray_option_error(args, local_option="--workers" if args.workers is not None else None,
+                           swallowed=lambda address: "=" in address)   # a key=value override taken as the address
+    if err:
+        ap.error(err)
     try:
         from autorig.data.build import build_dataset, load_config
 

@@ -258,6 +258,22 @@ def test_ray_options_are_checked_before_anything_runs(tmp_path, capsys, monkeypa
     assert not out.exists()
 
 
+def test_build_dataset_ray_options_are_checked_by_the_same_rules(tmp_path):
+    """build_dataset.py shares autorig rig's --ray options and rules (autorig.ray_pool): misuse is one
+    usage line, exit 2, before anything is planned or written."""
+    out = tmp_path / "built"
+    script = [sys.executable, str(REPO / "scripts" / "build_dataset.py"), "--config",
+              str(REPO / "configs" / "data" / "cpu.yaml"), "--out", str(out), "--no-progress"]
+    for extra, says in ((["--ray-workers", "2"], "--ray-workers only goes with --ray"),
+                        (["--workers", "2", "--ray"], "--workers and --ray do not go together"),
+                        (["--ray", "--ray-workers", "0"], "at least 1"),
+                        (["--ray", "poses.per_character=2"], "--ray=ADDRESS")):
+        r = subprocess.run(script + extra, capture_output=True, text=True)
+        assert r.returncode == 2, (extra, r.stderr)
+        assert says in r.stderr.strip().splitlines()[-1], (extra, r.stderr)
+    assert not out.exists()
+
+
 def test_transfer_sends_the_companions_an_input_names(tmp_path):
     """--ray-transfer's payload: the OBJ, its MTL and texture; the glTF, its .bin and images; nothing else."""
     from _look_fixtures import textured_parts, write_obj_mtl, write_textured_gltf

@@ -29,44 +29,27 @@ from autorig.commands.rig_batch import COMPANION_EXTENSIONS
 
 
 def add_ray_options(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("Ray (the ray extra: pip install -e \".[ray]\")")
-    g.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
-                   help="rig the batch on a Ray cluster: HOST:PORT of its head, ray://HOST:10001, or auto (the "
-                        "default): RAY_ADDRESS, else a running local instance, else a new one. Put it after the "
-                        "inputs or write --ray=ADDRESS. Inputs and -o must be on storage every node sees, unless "
-                        "--ray-transfer")
-    g.add_argument("--ray-cpus-per-worker", type=float, default=1.0, metavar="N",
-                   help="CPUs each Ray worker reserves; also its torch threads (default: 1)")
-    g.add_argument("--ray-workers", type=int, default=None, metavar="N",
-                   help="Ray workers, each loading the networks once (default: as many as the cluster's CPUs hold)")
-    g.add_argument("--ray-transfer", action="store_true",
-                   help="send each input's bytes to the worker and the output folder back, for clusters without "
-                        "shared storage")
+    from autorig.ray_pool import add_ray_options as add
+
+    add(p, task="rig the batch", transfer=True,
+        address_help="Put it after the inputs or write --ray=ADDRESS. Inputs and -o must be on storage every "
+                     "node sees, unless --ray-transfer")
 
 
 def check_ray_options(args) -> None:
     """Usage errors of the ``--ray`` options (before anything is read); needs the extra."""
     from autorig.errors import UsageError
-    from autorig.ray_pool import require_ray
+    from autorig.ray_pool import ray_option_error, require_ray
 
-    address = getattr(args, "ray", None)
-    workers, cpus = getattr(args, "ray_workers", None), getattr(args, "ray_cpus_per_worker", 1.0)
-    given = [f for f, v in (("--ray-transfer", getattr(args, "ray_transfer", False)),
-                            ("--ray-workers", workers is not None), ("--ray-cpus-per-worker", cpus != 1.0)) if v]
-    if address is None:
-        if given:
-            raise UsageError(f"{', '.join(given)} only go with --ray")
-        return
-    if getattr(args, "jobs", 1) != 1:
-        raise UsageError("--jobs and --ray do not go together (--ray-workers sets the Ray workers)")
-    if "://" not in address and address not in ("auto", "local") and Path(address).exists():
-        raise UsageError(f"--ray took {address!r}, an input, as the cluster's address; put --ray after the "
-                         "inputs or write --ray=ADDRESS")
-    if workers is not None and workers < 1:
-        raise UsageError(f"--ray-workers must be at least 1, got {workers}")
-    if not cpus > 0:
-        raise UsageError(f"--ray-cpus-per-worker must be positive, got {cpus:g}")
-    require_ray()
+    def swallowed(address: str) -> bool:  # an input taken as the address
+        return "://" not in address and address not in ("auto", "local") and Path(address).exists()
+
+    err = ray_option_error(args, local_option="--jobs" if getattr(args, "jobs", 1) != 1 else None,
+                           swallowed=swallowed)
+    if err:
+        raise UsageError(err)
+    if getattr(args, "ray", None) is not None:
+        require_ray()
 
 
 def ray_threads(cpus_per_worker: float, threads: int | None) -> int:
