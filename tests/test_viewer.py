@@ -575,6 +575,59 @@ def test_textures_of_the_rig_are_shown(browser, tmp_path):
         v.stop()
 
 
+
+@pytest.fixture(scope="module")
+def compressed_rigs(tmp_path_factory):
+    """The textured character rigged three times: plain, --compress draco, --compress meshopt."""
+    from _look_fixtures import textured_parts, write_textured_gltf
+
+    d = tmp_path_factory.mktemp("compressed")
+    parts, mats, images, _ = textured_parts(2000)
+    src = write_textured_gltf(d / "textured.glb", parts, mats, images)
+    out = {}
+    for method in ("plain", "draco", "meshopt"):
+        out[method] = d / method
+        extra = [] if method == "plain" else ["--compress", method]
+        p = _cli("rig", src, "-o", out[method], "--no-preview", "--format", "glb,json", *extra)
+        assert p.returncode == 0, p.stderr
+    return out
+
+
+def _page_state(browser, folder: Path) -> dict:
+    v = _ViewProcess(folder)
+    try:
+        _open(browser, v.url)
+        assert browser.js("window.autorigViewer.error") is None
+        browser.js("window.autorigViewer.setMode('input')")
+        state = {"box": np.array(browser.js("window.autorigViewer.skinnedBox()")),
+                 "bones": np.array(browser.js("window.autorigViewer.bonePositions()")),
+                 "textured": browser.js("window.autorigViewer.textured"),
+                 "image": _canvas_rows(browser.screenshot()).astype(int), "console": list(browser.console)}
+    finally:
+        v.stop()
+    return state
+
+
+@pytest.mark.parametrize("method", ["draco", "meshopt"])
+def test_a_compressed_rig_loads_in_three_js(browser, compressed_rigs, method):
+    """rigged.glb written with --compress is decoded by three.js (DRACOLoader, MeshoptDecoder,
+    vendored) and drawn as the plain rig is: the same joints, the same skinned extent within
+    1e-3 of the height, the same picture but for a few edge pixels.
+
+    (Moves the shared browser to other folders.)"""
+    plain = _page_state(browser, compressed_rigs["plain"])
+    packed = _page_state(browser, compressed_rigs[method])
+    assert packed["console"] == [] and plain["console"] == []
+    assert packed["textured"] == plain["textured"] >= 1
+    h = plain["box"][1, 1] - plain["box"][0, 1]
+    assert h > 0.5  # a character in metres
+    assert np.abs(packed["bones"] - plain["bones"]).max() <= 1e-5 * h
+    assert np.abs(packed["box"] - plain["box"]).max() <= 1e-3 * h
+    differ = (np.abs(packed["image"] - plain["image"]).sum(-1) > 60).mean()
+    _save(packed["image"].astype(np.uint8), f"viewer-{method}.png")
+    assert differ < 0.002, differ
+
+
 def _drag(b: _Browser, start, end, steps: int = 8) -> None:
     """A left-button drag from ``start`` to ``end`` (CSS pixels) as real input events."""
     x0, y0 = start

@@ -89,6 +89,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--format", default=",".join(DEFAULT_FORMATS),
                    help=f"comma-separated outputs to write, from {','.join(FORMATS)} (default: all but fbx; "
                         "fbx needs pip install -e \".[fbx]\")")
+    from autorig.io.gltf_compress import COMPRESSIONS
+
+    p.add_argument("--compress", default=None, choices=COMPRESSIONS,
+                   help="compress rigged.glb's geometry for the web: draco (KHR_draco_mesh_compression, positions "
+                        "quantized to 1/16383 of each part's size) or meshopt (EXT_meshopt_compression, lossless); "
+                        "default: uncompressed (docs/formats.md)")
     return p
 
 
@@ -137,7 +143,8 @@ def run(args) -> int:
                                                 device=args.device, max_vertices=args.max_vertices,
                                                 weights=args.weights, resolution=args.resolution,
                                                 threads=thread_count(args), title=args.title, given_joints=given,
-                                                second_try=bool(getattr(args, "second_try", False)))
+                                                second_try=bool(getattr(args, "second_try", False)),
+                                                compress=getattr(args, "compress", None))
     except UsageError as e:
         print(f"autorig rig: error: {e}", file=sys.stderr)
         return 2
@@ -185,6 +192,7 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
                "resolution": args.resolution, "threads": worker_threads(args.jobs, args.threads),
                "formats": formats, "up_axis": args.up_axis, "title": args.title,
                "second_try": bool(getattr(args, "second_try", False)),
+               "compress": getattr(args, "compress", None),
                # A worker per core leaves no core for a rig's helper thread (Pipeline.overlap).
                "overlap": args.jobs < (os.cpu_count() or 1)}
     if args.threads is not None:

@@ -199,7 +199,8 @@ def rig_one(task: Task) -> Row:
         if "load_error" in _WORKER:
             raise _WORKER["load_error"]
         result, _, _ = rig_to_folder(task.input, task.output, formats=o["formats"], up_axis=o["up_axis"],
-                                     pipeline=_WORKER["pipeline"], title=o.get("title"))
+                                     pipeline=_WORKER["pipeline"], title=o.get("title"),
+                                     compress=o.get("compress"))
     except (AutorigError, OSError, ValueError) as e:
         return Row(task.input, task.output, "failed", seconds=time.perf_counter() - t0, error=one_line(e))
     except Exception as e:  # noqa: BLE001 - a bug on one input must not end the batch

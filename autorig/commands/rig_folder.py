@@ -39,13 +39,14 @@ def thread_count(args) -> int:
 def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, device="cpu", max_vertices=8000,
                   weights=None, resolution=None, pipeline=None, title: str | None = None,
                   extra_files: dict | None = None, threads: int | None = None, given_joints=None,
-                  write_dir=None, second_try: bool = False):
+                  write_dir=None, second_try: bool = False, compress: str | None = None):
     """Run the pipeline and write the chosen outputs atomically into ``outdir``.
 
     ``extra_files`` maps more file names to ``writer(path)`` callables written in the
     same atomic step. ``given_joints``: :class:`autorig.io.joints_file.GivenJoints` kept
     exactly. ``write_dir``: a context manager factory ``write_dir(outdir)`` yielding the
     folder to write into (default :func:`autorig.pipeline.atomic_output_dir`).
+    ``compress``: None, ``"draco"`` or ``"meshopt"`` for rigged.glb (:mod:`autorig.io.gltf_compress`).
     Returns ``(RigResult, written file names, report dict)``.
     Nothing is created at ``outdir`` unless everything succeeds.
     """
@@ -62,11 +63,11 @@ def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, dev
                                 threads=threads, second_try=second_try)
     result = pipe.run(input_path, up_axis=up_axis, given_joints=given_joints)
     with (write_dir or atomic_output_dir)(outdir) as tmp:
-        written, export_t = write_outputs(result, tmp, formats, title=title)
+        written, export_t = write_outputs(result, tmp, formats, title=title, compress=compress)
         for name, writer in (extra_files or {}).items():
             writer(tmp / name)
             written.append(name)
-        report = build_report(result, written, export_t, pipe, given_joints)
+        report = build_report(result, written, export_t, pipe, given_joints, compress=compress)
         if "json" in formats:
             (tmp / FILENAMES["json"]).write_text(json.dumps(report, indent=2))
             if FILENAMES["json"] not in written:
@@ -85,11 +86,13 @@ def _check_outdir(outdir: Path) -> None:
             raise InputError(f"{outdir} exists and is not an autorig output folder; choose another -o")
 
 
-def write_outputs(result, folder: Path, formats=DEFAULT_FORMATS, title: str | None = None) -> tuple[list[str], dict]:
-    """Write every requested output except report.json into ``folder``; returns names and seconds per file."""
+def write_outputs(result, folder: Path, formats=DEFAULT_FORMATS, title: str | None = None,
+                  compress: str | None = None) -> tuple[list[str], dict]:
+    """Write every requested output except report.json into ``folder``; returns names and seconds per file.
+    ``compress`` applies to rigged.glb only."""
     written: list[str] = []
     times: dict[str, float] = {}
-    writers = {"glb": write_glb, "obj": write_obj, "bvh": write_skeleton_bvh, "npz": write_weights_npz,
+    writers = {"glb": lambda r, p: write_glb(r, p, compress=compress), "obj": write_obj, "bvh": write_skeleton_bvh, "npz": write_weights_npz,
                "rig": write_rig_txt, "png": lambda r, p: write_preview(r, p, title=title), "fbx": write_fbx}
     for f in formats:
         if f == "json":
@@ -107,7 +110,7 @@ def input_pose_animation(result) -> dict:
             "root_pos": result.posed_joints[None, 0]}
 
 
-def write_glb(result, path: Path) -> None:
+def write_glb(result, path: Path, compress: str | None = None) -> None:
     from autorig.io.gltf import write_rigged_glb
     from autorig.io.materials import look_normals
 
@@ -119,7 +122,8 @@ def write_glb(result, path: Path) -> None:
     anim["root_pos"] = anim["root_pos"] * s
     # The input's primitives, UVs, colours, materials and textures (result.look) are kept.
     write_rigged_glb(path, result.unposed_verts * s, result.faces, result.weights, result.bind_joints * s,
-                     animations=[anim], look=getattr(result, "look", None), normals=look_normals(result))
+                     animations=[anim], look=getattr(result, "look", None), normals=look_normals(result),
+                     compress=compress)
 
 
 def write_fbx(result, path: Path) -> None:
@@ -181,7 +185,8 @@ def write_preview(result, path: Path, title: str | None = None) -> None:
                        result.bind_joints, result.weights, title=title or Path(result.source).name)
 
 
-def build_report(result, written: list[str], export_times: dict, pipe=None, given_joints=None) -> dict:
+def build_report(result, written: list[str], export_times: dict, pipe=None, given_joints=None,
+                 compress: str | None = None) -> dict:
     import platform
     from dataclasses import asdict
 
@@ -200,6 +205,8 @@ def build_report(result, written: list[str], export_times: dict, pipe=None, give
         # glTF outputs are in metres: their positions are the output frame's times gltf_scale.
         "source_unit_meters": getattr(result, "unit_meters", None),
         "gltf_scale": getattr(result, "gltf_scale", 1.0),
+        # rigged.glb's geometry compression (--compress): null, "draco" or "meshopt"
+        "compress": compress,
         "up_axis_rotation": np.asarray(result.normalization.rotation).tolist(),
         "normalization": result.normalization.to_dict(),
         "bind_height": result.height,

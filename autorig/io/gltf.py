@@ -122,6 +122,7 @@ def write_rigged_glb(
     mesh_name: str = "Character",
     look=None,
     normals: list[np.ndarray] | None = None,
+    compress: str | None = None,
 ) -> None:
     """Write a skinned character as one GLB (atomically).
 
@@ -137,6 +138,8 @@ def write_rigged_glb(
             with the images embedded. None or a plain look: one primitive, grey material.
         normals: per look primitive, (n, 3) bind-pose unit normals (default: smooth
             normals of ``verts``, shared across seams).
+        compress: None (plain), ``"draco"`` or ``"meshopt"``: the geometry compressed
+            as :mod:`autorig.io.gltf_compress` describes.
     """
     from autorig.skeleton import PARENTS, mixamo_names
 
@@ -232,7 +235,12 @@ def write_rigged_glb(
     }
     if anims:
         doc["animations"] = anims
-    atomic_write_bytes(path, _glb_bytes(doc, bytes(b.blob)))
+    blob = bytes(b.blob)
+    if compress:
+        from autorig.io.gltf_compress import compress_gltf
+
+        doc, blob = compress_gltf(doc, blob, compress)
+    atomic_write_bytes(path, _glb_bytes(doc, blob))
 
 
 # --------------------------------------------------------------------------------------

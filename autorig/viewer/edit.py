@@ -127,7 +127,7 @@ class Editor:
         result, written, _ = rig_to_folder(src, self.folder, formats=formats, up_axis=_up_axis(report),
                                            pipeline=self.pipeline(report), given_joints=given,
                                            title=f"{Path(report.get('input') or src).name} (edited)",
-                                           write_dir=update_dir_in_place)
+                                           write_dir=update_dir_in_place, compress=report.get("compress"))
         return {"ok": True, "seconds": round(time.perf_counter() - t0, 3), "written": written,
                 "given": list(result.given_joints), "warnings": list(result.warnings)}
 

@@ -56,7 +56,7 @@ TOKEN_HEADER = "X-Autorig-Token"
 _TYPES = {".js": "text/javascript", ".mjs": "text/javascript", ".html": "text/html; charset=utf-8",
           ".json": "application/json", ".glb": "model/gltf-binary", ".gltf": "model/gltf+json",
           ".png": "image/png", ".jpg": "image/jpeg", ".jpeg": "image/jpeg", ".bin": "application/octet-stream",
-          ".css": "text/css", ".md": "text/plain; charset=utf-8"}
+          ".css": "text/css", ".md": "text/plain; charset=utf-8", ".wasm": "application/wasm"}
 
 
 def resolve_target(path: str | Path) -> tuple[Path, str]:

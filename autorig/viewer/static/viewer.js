@@ -6,6 +6,8 @@
 // and a small control surface for tests and scripts (ready, error, clips, setTime...).
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { DRACOLoader } from 'three/addons/loaders/DRACOLoader.js';
+import { MeshoptDecoder } from 'three/addons/libs/meshopt_decoder.module.js';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { setupEditor } from './editor.js';
 
@@ -48,6 +50,13 @@ function weightColours(geometry, j) {
 async function main() {
   const man = await (await fetch('manifest.json', { cache: 'no-store' })).json();
   const loader = new GLTFLoader();
+  // rigged.glb written with --compress draco or meshopt (and web GLBs given to autorig view);
+  // Draco's WebAssembly decoder is fetched only when a file uses it
+  const draco = new DRACOLoader();
+  draco.setDecoderPath('vendor/three/addons/libs/draco/gltf/');
+  draco.setDecoderConfig({ type: 'wasm' });
+  loader.setDRACOLoader(draco);
+  loader.setMeshoptDecoder(MeshoptDecoder);
   const gltf = await loader.loadAsync('files/' + encodeURIComponent(man.main));
   const model = gltf.scene;
 
@@ -301,8 +310,17 @@ async function main() {
   const textured = skinned.filter((m) => [].concat(m.material).some((x) => x && x.map)).length;
   // the joints of the model as drawn now (world frame = the GLB's), in api.joints' order
   const bonePositions = () => bones.map((b) => b.getWorldPosition(new THREE.Vector3()).toArray());
+  // [min, max] of the skinned meshes as drawn now (skinning applied), in the GLB's frame
+  const skinnedBox = () => {
+    const box = new THREE.Box3();
+    for (const m of skinned) {
+      m.computeBoundingBox();
+      box.union(m.boundingBox.clone().applyMatrix4(m.matrixWorld));
+    }
+    return [box.min.toArray(), box.max.toArray()];
+  };
   Object.assign(api, { selectClip, setTime, setMode, setPlaying, setWeightJoint, showSkeleton, renderNow,
-                       duration, bonePositions, vertices: verts, main: man.main, meshes: skinned.length, textured });
+                       duration, bonePositions, skinnedBox, vertices: verts, main: man.main, meshes: skinned.length, textured });
 
   if (man.edit) {
     // autorig view --edit: the joints are edited in the input pose, over the mesh
