@@ -99,20 +99,57 @@ def test_a_clip_added_by_animate_plays_in_blender(rigged, tmp_path):
     assert 0.6 * h < np.ptp(b[:, 1]) < 1.4 * h  # and keeps it a character of its size
 
 
-def test_centimetre_fbx_rig_is_metres_tall_in_blender(tmp_path, shared_data):
-    """AnimatedWoman.fbx states centimetres (UnitScaleFactor 1): its rigged.glb, imported
-    by Blender's glTF importer, stands in metres, on the input as Blender places it."""
-    from autorig.commands.rig import rig_to_folder
+def _check_centimetre_outputs(out, result) -> None:
+    """A centimetre input's rigged.glb (metres) and rigged.fbx (centimetres, saying so) both
+    stand at the input's height in metres in Blender, on the input as Blender places it."""
+    from autorig.io.fbx import evaluate_fbx_posed, read_fbx_scene
     from autorig.io.fbx_export import inspect_in_blender
+
+    metres = result.input_verts * 0.01
+    h = float(np.ptp(metres[:, 1]))
+    for name in ("rigged.glb", "rigged.fbx"):
+        info = inspect_in_blender(out / name, frames=[0.0], action="input_pose")
+        deformed = np.asarray(info["deformed"][0])
+        assert np.ptp(deformed[:, 1]) == pytest.approx(h, rel=0.01), name
+        assert hausdorff(deformed, metres) < 0.01 * h, name
+    # The FBX itself, read by ufbx (not Blender): centimetre coordinates, UnitScaleFactor 1.
+    d = read_fbx_scene(out / "rigged.fbx", anim=False)
+    assert float(d["unit_meters"]) == pytest.approx(0.01)
+    posed = evaluate_fbx_posed(out / "rigged.fbx", [(0, 0.0)])[0]
+    pts = np.concatenate([posed[f"inst{k}"] for k in range(int(d["num_instances"]))])
+    assert hausdorff(pts, result.input_verts) < 0.01 * float(np.ptp(result.input_verts[:, 1]))
+
+
+def test_centimetre_input_gives_a_centimetre_fbx_and_a_metre_glb(tmp_path):
+    """Hermetic: a humanoid in centimetres (a mesh stating 0.01 m per unit, as a Mixamo FBX
+    does), rigged by the oracle models."""
+    import copy
+
+    from _rig_helpers import OracleModels, humanoid
+
+    from autorig.commands.rig_folder import rig_to_folder
+    from autorig.io.mesh import Mesh
+    from autorig.pipeline import Pipeline
+
+    c = humanoid("walk", n=3000)
+    cm = copy.copy(c)
+    cm.verts, cm.joints = c.verts * 100.0, c.joints * 100.0
+    mesh = Mesh(cm.verts, cm.faces, up_axis="Y", source="cm.fbx", unit_meters=0.01)
+    result, _, report = rig_to_folder(mesh, tmp_path / "out", formats=["glb", "fbx", "json"], up_axis="Y",
+                                      pipeline=Pipeline(weights=OracleModels(cm)))
+    assert np.ptp(result.input_verts[:, 1]) > 100  # the rig itself is in centimetres
+    assert report["source_unit_meters"] == 0.01 and report["gltf_scale"] == 0.01
+    _check_centimetre_outputs(tmp_path / "out", result)
+
+
+def test_centimetre_fbx_rig_is_metres_tall_in_blender(tmp_path, shared_data):
+    """AnimatedWoman.fbx states centimetres (UnitScaleFactor 1): its rigged.glb and rigged.fbx,
+    imported by Blender, stand in metres; the FBX stays in centimetres."""
+    from autorig.commands.rig import rig_to_folder
     from autorig.pipeline import Pipeline
 
     src = shared_data / "characters" / "mixamo_named" / "AnimatedWoman.fbx"
-    result, _, report = rig_to_folder(src, tmp_path / "out", formats=["glb", "json"],
+    result, _, report = rig_to_folder(src, tmp_path / "out", formats=["glb", "fbx", "json"],
                                       pipeline=Pipeline(weights=None, threads=1))
     assert report["source_unit_meters"] == pytest.approx(0.01) and report["gltf_scale"] == pytest.approx(0.01)
-    info = inspect_in_blender(tmp_path / "out" / "rigged.glb", frames=[0.0], action="input_pose")
-    deformed = np.asarray(info["deformed"][0])
-    metres = result.input_verts * 0.01
-    h = float(np.ptp(metres[:, 1]))
-    assert np.ptp(deformed[:, 1]) == pytest.approx(h, rel=0.01)
-    assert hausdorff(deformed, metres) < 0.01 * h
+    _check_centimetre_outputs(tmp_path / "out", result)

@@ -84,6 +84,7 @@ def test_fbx_has_the_mixamo_rig_the_take_and_the_look(rigged_fbx):
     assert "rigged.fbx" in written and fbx.stat().st_size > 0
     assert report["export_timings_s"]["rigged.fbx"] > 0
     d = read_fbx_scene(fbx, anim=False)
+    assert float(d["unit_meters"]) == 1.0  # a glTF input (metres) gives an FBX in metres
     bones = [str(n) for n, b in zip(d["node_names"], d["node_is_bone"]) if b]
     assert sorted(bones) == sorted(mixamo_names())
     assert [str(s) for s in d["stack_names"]] == ["input_pose"]

@@ -3,8 +3,8 @@
 Usage: ``python -m autorig.io._blender_worker REQUEST.json``; the request holds ``task``
 and ``out``. Tasks:
 
-- ``glb_to_fbx`` (``glb``, ``fbx``): import with Blender's glTF importer, export with
-  its FBX exporter (armature and meshes, no leaf bones, textures embedded, one take
+- ``glb_to_fbx`` (``glb``, ``fbx``, ``unit_meters``): import with Blender's glTF importer
+  (the GLB in file units), export with its FBX exporter in the unit ``unit_meters`` names (armature and meshes, no leaf bones, textures embedded, one take
   per NLA strip, i.e. per glTF animation, named as the animation).
 - ``inspect`` (``path``, ``frames``, ``action``): import a GLB/glTF/FBX with Blender's
   importer and report bones, meshes, UV layers, materials, images, actions and the
@@ -124,9 +124,15 @@ def glb_to_fbx(bpy, req: dict) -> dict:
         sc.frame_start, sc.frame_end = lo, max(hi, lo + 1)
         sc.name = take = req.get("take") or act.name
     sc.frame_set(sc.frame_start)
+    # The GLB is in the input's file units. With the scene's unit scale set to the input's
+    # metres per unit, FBX_SCALE_UNITS makes the exporter write that unit (UnitScaleFactor =
+    # 100 * scale_length: 1 for centimetres) and the coordinates unscaled, so the FBX keeps the
+    # input's unit (Blender's default, FBX_SCALE_NONE, always writes centimetres).
+    sc.unit_settings.system = "METRIC"
+    sc.unit_settings.scale_length = float(req.get("unit_meters") or 1.0)
     bpy.ops.export_scene.fbx(
         filepath=req["fbx"], object_types={"ARMATURE", "MESH"}, use_mesh_modifiers=False,
-        add_leaf_bones=False, bake_anim=take is not None, bake_anim_use_all_actions=False,
+        add_leaf_bones=False, apply_scale_options="FBX_SCALE_UNITS", bake_anim=take is not None, bake_anim_use_all_actions=False,
         bake_anim_use_nla_strips=False, bake_anim_force_startend_keying=True, path_mode="COPY",
         embed_textures=True, axis_forward="-Z", axis_up="Y")
     return {"bones": [b.name for b in arm.data.bones],

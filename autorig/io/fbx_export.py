@@ -79,7 +79,9 @@ def run_blender(task: str, timeout: float = TIMEOUT_S, **args) -> dict:
 def write_rigged_fbx(path: str | Path, result, timeout: float = TIMEOUT_S) -> dict:
     """Write ``result`` (a :class:`autorig.pipeline.RigResult`) as an FBX: the T-pose mesh
     with its look (textures embedded), the 22 joints with Mixamo names, the skin, and
-    the ``input_pose`` take. Returns what the exporter reported (objects, take names).
+    the ``input_pose`` take, in the input's file units and stating that unit
+    (``result.unit_meters``; metres when the input has none). Returns what the exporter
+    reported (objects, take names).
     """
     import numpy as np
 
@@ -98,7 +100,10 @@ def write_rigged_fbx(path: str | Path, result, timeout: float = TIMEOUT_S) -> di
         write_rigged_glb(glb, result.unposed_verts, result.faces, result.weights, result.bind_joints,
                          animations=[clip], look=getattr(result, "look", None), normals=look_normals(result))
         tmp_fbx = Path(tmp) / "rigged.fbx"
-        info = run_blender("glb_to_fbx", timeout=timeout, glb=str(glb), fbx=str(tmp_fbx), take="input_pose")
+        # FBX states its unit, so the file keeps the input's (a centimetre FBX in, a centimetre
+        # FBX out); a unitless input is taken as metres, as for the GLB.
+        info = run_blender("glb_to_fbx", timeout=timeout, glb=str(glb), fbx=str(tmp_fbx), take="input_pose",
+                           unit_meters=getattr(result, "unit_meters", None) or 1.0)
         if not tmp_fbx.is_file():
             raise InputError("Blender wrote no FBX file")
         data = tmp_fbx.read_bytes()
