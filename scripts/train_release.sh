@@ -260,10 +260,11 @@ if [[ " $STAGES " == *" sides "* ]]; then
     data.root="$DATA" out_dir="$R8/facingnet" threads="$THREADS" train.epochs=6 train.lr=3.0e-4 \
     train.init_from="$R8/init/facingnet.pt" train.val_every_steps=500 &
   fn=$!
-  # 8 epochs, not the profile's 12: the validation curve was flat at the peak learning rate from
-  # 0.25 to 0.94 CPU-hours, so the cosine decay was brought forward at step 5,799 (end of epoch 3)
+  # 6 epochs, not the profile's 12: the validation curve was flat at the peak learning rate from 0.25 to
+  # 0.94 CPU-hours, so the cosine decay was brought forward (to 8 epochs at step 6,000, to 6 at step 7,000;
+  # a run from scratch with this line decays over 6 from the start)
   python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R8/jointnet") profile=cpu_sides \
-    data.root="$DATA" out_dir="$R8/jointnet" threads="$THREADS" train.init_from="$R8/init/jointnet.pt" train.epochs=8 \
+    data.root="$DATA" out_dir="$R8/jointnet" threads="$THREADS" train.init_from="$R8/init/jointnet.pt" train.epochs=6 \
     train.val_every_steps=500 train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
   wait "$fn"
   # the JointNet the trainer chose on validation (its decoder is the profile's argmax: nothing to tune),
