@@ -138,6 +138,9 @@ def _draco(doc: dict, views: list[bytes]) -> tuple[dict, bytes]:
                                   generic_attributes=generic or None, **kwargs)
             dec = DracoPy.decode(blob)
             by_type = {a["attribute_type"]: a["unique_id"] for a in dec.attributes if a["attribute_type"] != 4}
+            generic_ids = {a["unique_id"] for a in dec.attributes if a["attribute_type"] == 4}
+            if not set(order.values()) <= generic_ids:  # the ids the extension will name must be the stream's
+                raise RuntimeError(f"Draco kept generic attributes {sorted(generic_ids)}, not {sorted(order.values())}")
             ids = dict(order)
             ids["POSITION"] = by_type[0]
             if "normals" in kwargs:
@@ -185,11 +188,21 @@ def _meshopt(doc: dict, views: list[bytes]) -> tuple[dict, bytes]:
     from autorig.io.meshopt_encode import encode_index_buffer, encode_vertex_buffer
 
     triangle_views = {}
+    uses: dict[int, int] = {}
+    for m in doc.get("meshes", []):
+        for p in m["primitives"]:
+            for acc in [*p["attributes"].values(), p.get("indices")]:
+                if acc is not None:
+                    uses[acc] = uses.get(acc, 0) + 1
     for m in doc.get("meshes", []):
         for p in m["primitives"]:
             if p.get("mode", 4) != 4 or "indices" not in p:
                 continue
             idx = _array(doc, views, p["indices"]).reshape(-1)
+            if idx.dtype.itemsize in (2, 4):  # the codec's index sizes
+                triangle_views[doc["accessors"][p["indices"]]["bufferView"]] = idx.dtype.itemsize
+            if any(uses[acc] > 1 for acc in [*p["attributes"].values(), p["indices"]]):
+                continue  # shared with another primitive: renumbering would break that one
             accs = list(p["attributes"].values())
             n = int(doc["accessors"][accs[0]]["count"])
             order = _first_use_order(idx.astype(np.int64), n)
@@ -198,7 +211,6 @@ def _meshopt(doc: dict, views: list[bytes]) -> tuple[dict, bytes]:
             for acc in accs:
                 _set_view(doc, views, acc, _array(doc, views, acc)[order])
             _set_view(doc, views, p["indices"], new_of_old[idx].astype(idx.dtype))
-            triangle_views[doc["accessors"][p["indices"]]["bufferView"]] = idx.dtype.itemsize
     users: dict[int, list[dict]] = {}
     for a in doc.get("accessors", []):
         if "bufferView" in a:
