@@ -193,15 +193,16 @@ def test_compressed_rig_reads_back_as_the_plain_rig(rigs, method):
     assert [p.material for p in lb.primitives] == [p.material for p in la.primitives]
 
 
-def test_meshopt_rig_decodes_as_meshoptimizer_does(rigs, tmp_path):
-    """gltf-transform's copy decodes the file with meshoptimizer's own decoder: its plain
-    buffers equal what autorig's decoder reads from the compressed file."""
+@pytest.mark.parametrize("method", ["draco", "meshopt"])
+def test_compressed_rig_decodes_as_the_reference_decoders_do(rigs, tmp_path, method):
+    """gltf-transform's copy decodes the file with meshoptimizer's own decoder (or Draco's
+    JavaScript one): its plain buffers equal what autorig reads from the compressed file."""
     from test_gltf_compression import assert_same_accessors
 
     exe = gltf_transform()
     if exe is None:
         pytest.skip("node/npm or @gltf-transform/cli is not available")
-    packed = rigs["meshopt"][0]
+    packed = rigs[method][0]
     decoded = tmp_path / "decoded.glb"
     run_gltf_transform(exe, "copy", str(packed), str(decoded))
     assert not _json(decoded).get("extensionsRequired")
