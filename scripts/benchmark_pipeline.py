@@ -154,10 +154,9 @@ def _models(weights: str | None):
 
     if weights:
         return Models.load(weights, "cpu"), f"checkpoints in {weights}"
-    from autorig.pipeline import _default_weights
+    from autorig.weights import load_default_weights
 
-    w, _ = _default_weights()
-    return Models.load(w, "cpu"), "shipped weights"
+    return Models.load(load_default_weights(), "cpu"), "shipped weights"
 
 
 # ----------------------------------------------------------------------------------

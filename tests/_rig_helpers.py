@@ -110,7 +110,7 @@ def _train(folder: Path, seed: int) -> None:
     from autorig.models.jointnet import JointNet, heatmap_spec, jointnet_loss, sdf_to_input
     from autorig.models.rotnet import RotNet, rotnet_loss
     from autorig.models.skinnet import SkinNet, collate_graphs, soft_cross_entropy
-    from autorig.pipeline import skinnet_item
+    from autorig.models.skinnet import skinnet_item
     from autorig.train.checkpoint import make_state, save_checkpoint
 
     samples = _training_samples(12, 1500, seed)

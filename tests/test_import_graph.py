@@ -110,6 +110,19 @@ def test_autorig_has_no_import_cycles():
         _describe(graph, c) for c in found)
 
 
+def test_the_pipeline_sits_above_the_modules_it_is_built_from():
+    """``autorig.pipeline`` orchestrates; its stage types, input checks, errors, networks, geometry
+    and self-check live below it, and none of them imports it back (lazily neither), even where
+    that would close no circle."""
+    graph = import_graph(REPO_ROOT)
+    assert {"autorig.stages", "autorig.errors", "autorig.io.validate", "autorig.models.loader",
+            "autorig.geometry.mesh_ops"} <= graph["autorig.pipeline"]
+    below = [m for m in graph if m in ("autorig.stages", "autorig.errors", "autorig.skeleton")
+             or m.startswith(("autorig.io", "autorig.geometry", "autorig.models", "autorig.selfcheck"))]
+    assert "autorig.io.atomic" in below and "autorig.selfcheck.stage" in below
+    assert [m for m in below if "autorig.pipeline" in graph[m]] == []
+
+
 def _write(root: Path, files: dict[str, str]) -> None:
     for rel, text in files.items():
         p = root / rel

@@ -11,6 +11,9 @@ import numpy as np
 import pytest
 
 from autorig import pipeline as P
+from autorig.io.atomic import atomic_output_dir
+from autorig.io.validate import count_shells
+from autorig.selfcheck.stage import skeleton_warnings
 from autorig.skeleton import JOINT_INDEX, NUM_JOINTS, PARENTS
 
 from _rig_helpers import OracleModels, humanoid, tiny_weights
@@ -75,8 +78,8 @@ def test_weld_merges_a_triangle_soup():
     bv, bf, idx = P.weld(soup_v, soup_f)
     assert len(bv) == len(np.unique(c.verts, axis=0))
     np.testing.assert_array_equal(bv[idx], soup_v)
-    assert P.count_shells(len(bv), bf) == 1
-    assert P.count_shells(len(soup_v), soup_f) == len(soup_f)
+    assert count_shells(len(bv), bf) == 1
+    assert count_shells(len(soup_v), soup_f) == len(soup_f)
 
 
 # ------------------------------------------------------------------------------- inverse LBS
@@ -110,21 +113,21 @@ def test_safe_inverse_lbs_is_exact_even_for_singular_blends():
 def test_atomic_output_dir(tmp_path):
     out = tmp_path / "result"
     with pytest.raises(RuntimeError):
-        with P.atomic_output_dir(out) as tmp:
+        with atomic_output_dir(out) as tmp:
             (tmp / "rigged.glb").write_text("half")
             raise RuntimeError("boom")
     assert not out.exists() and list(tmp_path.iterdir()) == []
-    with P.atomic_output_dir(out) as tmp:
+    with atomic_output_dir(out) as tmp:
         (tmp / "report.json").write_text("1")
     assert (out / "report.json").read_text() == "1"
-    with P.atomic_output_dir(out) as tmp:
+    with atomic_output_dir(out) as tmp:
         (tmp / "report.json").write_text("2")
     assert (out / "report.json").read_text() == "2" and sorted(p.name for p in tmp_path.iterdir()) == ["result"]
     foreign = tmp_path / "docs"
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("precious")
     with pytest.raises(P.InputError):
-        with P.atomic_output_dir(foreign):
+        with atomic_output_dir(foreign):
             pass
     assert (foreign / "thesis.tex").read_text() == "precious"
 
@@ -230,15 +233,15 @@ def test_skeleton_warnings_flag_non_bipeds():
     sdf = P.SDFStage(compute_sdf(net, c.faces, resolution=64), 100)
     j = (c.joints - c.verts.min(0)) / np.ptp(c.verts, axis=0).max()
     b = (c.bind_joints - c.verts.min(0)) / np.ptp(c.verts, axis=0).max()
-    assert P._skeleton_warnings(sdf, P.Joints(j, np.ones(22)), P.BindSkeleton(b, j)) == []
+    assert skeleton_warnings(sdf, P.Joints(j, np.ones(22)), P.BindSkeleton(b, j)) == []
     j_out = j.copy()
     j_out[JOINT_INDEX["LeftHand"]] += [0.0, 0.4, 0.0]
-    w = P._skeleton_warnings(sdf, P.Joints(j_out, np.ones(22)), P.BindSkeleton(b, j_out))
+    w = skeleton_warnings(sdf, P.Joints(j_out, np.ones(22)), P.BindSkeleton(b, j_out))
     assert any("outside the volume" in x and "LeftHand" in x for x in w)
     b_asym = b.copy()
     ll = JOINT_INDEX["LeftLeg"]
     b_asym[ll:ll + 1] = b[JOINT_INDEX["LeftUpLeg"]] + 3.0 * (b[ll] - b[JOINT_INDEX["LeftUpLeg"]])
-    w = P._skeleton_warnings(sdf, P.Joints(j, np.ones(22)), P.BindSkeleton(b_asym, j))
+    w = skeleton_warnings(sdf, P.Joints(j, np.ones(22)), P.BindSkeleton(b_asym, j))
     assert any("asymmetric" in x for x in w)
 
 

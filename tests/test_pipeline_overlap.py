@@ -17,7 +17,7 @@ from _rig_helpers import humanoid, tiny_weights
 
 def test_transfer_geometry_equals_transfer_weights():
     from autorig.geometry.mesh_ops import decimate, transfer_weights
-    from autorig.pipeline import apply_transfer, transfer_geometry
+    from autorig.geometry.mesh_ops import apply_transfer, transfer_geometry
 
     c = humanoid("walk", n=3000)
     wv, wf = decimate(c.verts, c.faces, 1500)
@@ -31,7 +31,7 @@ def test_transfer_geometry_equals_transfer_weights():
 
 def test_overlapped_tta_is_bit_identical():
     from autorig.models.jointnet import JointNet, tta_logits
-    from autorig.pipeline import tta_logits_overlapped
+    from autorig.models.jointnet import tta_logits_overlapped
 
     torch.manual_seed(0)
     net = JointNet(resolution=16, channels=4, stacks=1, depth=1, stem="strided").eval()

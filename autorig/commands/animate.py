@@ -78,7 +78,7 @@ def _view_line(output: Path) -> str:
 def _load_rig(path: Path):
     from autorig.errors import InputError
     from autorig.io.character import load_rigged
-    from autorig.pipeline import UnreadableInputError
+    from autorig.errors import UnreadableInputError
 
     if not path.is_file():
         raise UnreadableInputError(f"{path}: no such file")
@@ -103,7 +103,8 @@ def animate(rigged, motion, output, preview=None, n_preview: int = 8, start: int
     from autorig.data.retarget import retarget_motion
     from autorig.errors import InputError
     from autorig.io.bvh import read_bvh
-    from autorig.pipeline import UnreadableInputError, atomic_output_file
+    from autorig.errors import UnreadableInputError
+    from autorig.io.atomic import atomic_output_file
 
     t: dict[str, float] = {}
     warnings: list[str] = []
@@ -183,7 +184,7 @@ def render_animation_strip(path, rest_verts, faces, weights, rest_joints, global
                            labels_from=None, title: str | None = None) -> Path:
     """Skin ``n`` evenly spaced frames with LBS and draw them side by side."""
     from autorig.geometry.kinematics import lbs, lbs_matrices
-    from autorig.pipeline import atomic_output_file
+    from autorig.io.atomic import atomic_output_file
     from autorig.render import render_strip
 
     T = len(global_rot)

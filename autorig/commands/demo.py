@@ -401,8 +401,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args) -> int:
     from autorig.commands.rig import parse_formats, thread_count
     from autorig.commands.rig_folder import rig_to_folder, write_obj_arrays
-    from autorig.errors import AutorigError, UsageError, one_line
-    from autorig.pipeline import MeshInputError
+    from autorig.errors import AutorigError, MeshInputError, UsageError, one_line
 
     try:
         formats = parse_formats(args.format)

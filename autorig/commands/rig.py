@@ -15,7 +15,7 @@ report.json     mesh stats, per-stage timings, warnings, outputs
 ==============  ==============================================================
 
 Everything is in file units with Y up (see :mod:`autorig.pipeline`). The output
-folder is written atomically. Exit codes: :data:`autorig.pipeline.EXIT_CODES`.
+folder is written atomically. Exit codes: :data:`autorig.errors.EXIT_CODES`.
 
 This module is the command (options, messages, exit codes); the rig of one input into
 one folder is :mod:`autorig.commands.rig_folder`, a batch :mod:`autorig.commands.rig_batch`.
@@ -33,7 +33,7 @@ from autorig.errors import UsageError, one_line
 
 
 def _epilog() -> str:
-    from autorig.pipeline import EXIT_CODES
+    from autorig.errors import EXIT_CODES
 
     return "exit codes:\n" + "\n".join(f"  {k}  {v}" for k, v in EXIT_CODES.items())
 
@@ -108,8 +108,7 @@ def parse_formats(s: str) -> list[str]:
 
 def run(args) -> int:
     from autorig.commands.rig_batch import is_batch
-    from autorig.errors import AutorigError
-    from autorig.pipeline import MeshInputError
+    from autorig.errors import AutorigError, MeshInputError
     from autorig.io.joints_file import JointsFileError, read_joints_file
 
     inputs = list(args.input) if isinstance(args.input, (list, tuple)) else [args.input]

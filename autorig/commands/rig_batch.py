@@ -1,7 +1,7 @@
 """``autorig rig a.fbx b.obj some_folder/ -o OUT/``: rig many inputs, one subfolder each.
 
 * Inputs are files and folders; a folder contributes its files with a mesh extension
-  (:data:`autorig.pipeline.SUPPORTED_EXTENSIONS`, not recursive). Other files in a
+  (:data:`autorig.io.validate.SUPPORTED_EXTENSIONS`, not recursive). Other files in a
   folder are left out, except that a folder's files with unknown extensions that are
   not a mesh's companions (materials, textures, glTF buffers) get a row ``unsupported``
   in the summary, so nothing is dropped silently. A file named on the command line is
@@ -66,7 +66,7 @@ def is_batch(inputs: list[str]) -> bool:
 def collect(inputs: list[str], outdir: Path) -> tuple[list[Task], list[Row]]:
     """Tasks for every input, and rows for what a folder holds but autorig cannot read."""
     from autorig.errors import InputError
-    from autorig.pipeline import SUPPORTED_EXTENSIONS
+    from autorig.io.validate import SUPPORTED_EXTENSIONS
 
     files: list[Path] = []
     unsupported: list[Path] = []
@@ -115,7 +115,7 @@ def output_names(files: list[Path]) -> list[str]:
 
 def finished_row(task: Task) -> Row | None:
     """The row of a subfolder a previous run finished, or None."""
-    from autorig.pipeline import OUTPUT_MARKER
+    from autorig.io.atomic import OUTPUT_MARKER
 
     out = Path(task.output)
     rep = out / "report.json"
@@ -134,7 +134,7 @@ def finished_row(task: Task) -> Row | None:
 
 def write_summary(path: Path, rows: list[Row]) -> None:
     """summary.csv, atomically, in input order."""
-    from autorig.pipeline import atomic_output_file
+    from autorig.io.atomic import atomic_output_file
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -228,7 +228,7 @@ def run_batch(inputs: list[str], outdir: str | Path, options: dict, jobs: int = 
     from tqdm import tqdm
 
     from autorig.errors import InputError
-    from autorig.pipeline import OUTPUT_MARKER
+    from autorig.io.atomic import OUTPUT_MARKER
 
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():

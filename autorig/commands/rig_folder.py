@@ -45,16 +45,17 @@ def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, dev
     ``extra_files`` maps more file names to ``writer(path)`` callables written in the
     same atomic step. ``given_joints``: :class:`autorig.io.joints_file.GivenJoints` kept
     exactly. ``write_dir``: a context manager factory ``write_dir(outdir)`` yielding the
-    folder to write into (default :func:`autorig.pipeline.atomic_output_dir`).
+    folder to write into (default :func:`autorig.io.atomic.atomic_output_dir`).
     ``compress``: None, ``"draco"`` or ``"meshopt"`` for rigged.glb (:mod:`autorig.io.gltf_compress`).
     Returns ``(RigResult, written file names, report dict)``.
     Nothing is created at ``outdir`` unless everything succeeds.
     """
-    from autorig.pipeline import Pipeline, atomic_output_dir
+    from autorig.io.atomic import atomic_output_dir, check_output_dir
+    from autorig.pipeline import Pipeline
 
     outdir = Path(outdir)
     # Refuse an unusable output location before spending time on the networks.
-    _check_outdir(outdir)
+    check_output_dir(outdir)
     if "fbx" in formats:
         from autorig.io.fbx_export import require_bpy
 
@@ -73,17 +74,6 @@ def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, dev
             if FILENAMES["json"] not in written:
                 written.append(FILENAMES["json"])
     return result, written, report
-
-
-def _check_outdir(outdir: Path) -> None:
-    from autorig.errors import InputError
-    from autorig.pipeline import _OUR_MARKERS
-
-    if outdir.exists():
-        if not outdir.is_dir():
-            raise InputError(f"{outdir} exists and is not a folder")
-        if any(outdir.iterdir()) and not any((outdir / m).exists() for m in _OUR_MARKERS):
-            raise InputError(f"{outdir} exists and is not an autorig output folder; choose another -o")
 
 
 def write_outputs(result, folder: Path, formats=DEFAULT_FORMATS, title: str | None = None,

@@ -110,7 +110,7 @@ class RigWorker:
             back: dict[str, bytes] = {}
             if row.status == "ok":
                 _point_report_at(out / "report.json", str(here), task["input"])
-                from autorig.pipeline import OUTPUT_MARKER
+                from autorig.io.atomic import OUTPUT_MARKER
 
                 for f in sorted(out.rglob("*")):
                     if f.is_file() and f.name != OUTPUT_MARKER:
@@ -287,7 +287,7 @@ def ray_runner(address: str | None, cpus_per_worker: float = 1.0, workers: int |
 
 def _write_folder(out: Path, files: dict[str, bytes]) -> None:
     """The folder a worker sent back, written atomically at ``out``."""
-    from autorig.pipeline import atomic_output_dir
+    from autorig.io.atomic import atomic_output_dir
 
     with atomic_output_dir(out) as tmp:
         for rel, data in files.items():

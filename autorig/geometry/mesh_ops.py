@@ -109,6 +109,32 @@ def decimate(verts, faces, target_vertices: int, agg: float = 7.0) -> tuple[np.n
     raise RuntimeError(f"decimation could not reach {target_vertices} vertices (got {len(v)})")
 
 
+def decimate_staged(verts: np.ndarray, faces: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`decimate` in steps of at most ~8x.
+
+    In one large step fast-simplification can stall far above the target (seen on a
+    350K-vertex subdivided mesh: it stops near 17.6K whatever the target, and every
+    retry restarts from the full mesh); from an intermediate result it carries on.
+    Where a step still cannot reach its target, the bound is relaxed (doubled, up to
+    8x) rather than failing: the networks then see somewhat more vertices than asked
+    (the caller reports it).
+    """
+    v, f = np.asarray(verts, dtype=np.float64), np.asarray(faces, dtype=np.int64)
+    targets = [int(target)]
+    while len(v) / targets[-1] > 8:
+        targets.append(targets[-1] * 4)
+    for t in reversed(targets):
+        bound = t
+        while len(v) > bound:
+            try:
+                v, f = decimate(v, f, bound)
+            except RuntimeError:
+                if bound >= 8 * t:
+                    raise
+                bound *= 2
+    return np.asarray(v, dtype=np.float64), np.asarray(f, dtype=np.int64)
+
+
 def transfer_weights(src_verts, src_faces, src_weights, dst_points) -> np.ndarray:
     """Per-vertex attributes from a source surface at arbitrary points.
 
@@ -137,6 +163,40 @@ def transfer_weights(src_verts, src_faces, src_weights, dst_points) -> np.ndarra
     # triangle, where barycentrics are undefined and the corners share the weight)
     bary = np.clip(np.nan_to_num(bary, nan=1.0 / 3.0), 0.0, None)
     bary /= np.maximum(bary.sum(1, keepdims=True), 1e-12)
+    return np.einsum("nc,ncj->nj", bary, src_weights[corners])
+
+
+def transfer_geometry(src_verts, src_faces, dst_points) -> tuple[np.ndarray, np.ndarray]:
+    """The weights-independent half of :func:`transfer_weights`.
+
+    Args:
+        src_verts: (V, 3); src_faces: (F, 3); dst_points: (N, 3).
+    Returns:
+        corners (N, 3) int64: the source triangle nearest each point, and bary (N, 3):
+        the barycentrics of the closest point on it, clipped and renormalised exactly as
+        ``transfer_weights`` does, so ``apply_transfer(corners, bary, W)`` equals
+        ``transfer_weights(src_verts, src_faces, W, dst_points)``.
+    """
+    import trimesh
+
+    src_verts = np.asarray(src_verts, dtype=np.float64)
+    src_faces = np.asarray(src_faces, dtype=np.int64)
+    dst_points = np.asarray(dst_points, dtype=np.float64).reshape(-1, 3)
+    if len(dst_points) == 0:
+        return np.zeros((0, 3), dtype=np.int64), np.zeros((0, 3))
+    closest, tri = closest_surface_points(src_verts, src_faces, dst_points)
+    corners = src_faces[tri]
+    bary = trimesh.triangles.points_to_barycentric(src_verts[corners], closest)
+    bary = np.clip(np.nan_to_num(bary, nan=1.0 / 3.0), 0.0, None)
+    bary /= np.maximum(bary.sum(1, keepdims=True), 1e-12)
+    return corners, bary
+
+
+def apply_transfer(corners: np.ndarray, bary: np.ndarray, src_weights: np.ndarray) -> np.ndarray:
+    """(N, J) weights at the points of :func:`transfer_geometry` from source weights (V, J)."""
+    src_weights = np.asarray(src_weights, dtype=np.float64)
+    if len(corners) == 0:
+        return np.zeros((0, src_weights.shape[1]))
     return np.einsum("nc,ncj->nj", bary, src_weights[corners])
 
 

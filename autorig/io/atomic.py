@@ -1,4 +1,5 @@
-"""Atomic file writes: a reader never sees a half-written file, a failed write leaves none."""
+"""Atomic file writes: a reader never sees a half-written file or output folder, a failed
+write leaves none."""
 from __future__ import annotations
 
 import os
@@ -6,6 +7,8 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
+
+from autorig.errors import InputError
 
 
 def atomic_write_text(path: str | Path, text: str) -> None:
@@ -66,3 +69,76 @@ def update_dir_in_place(folder: str | Path) -> Iterator[Path]:
         shutil.rmtree(trash, ignore_errors=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+#: Written into every output folder, so a rerun knows it may replace the folder.
+OUTPUT_MARKER = ".autorig-output"
+_OUR_MARKERS = (OUTPUT_MARKER, "report.json", "rigged.glb", "unposed.obj")
+
+
+def check_output_dir(outdir: Path) -> None:
+    """Raise :class:`InputError` unless ``outdir`` is absent, empty or an earlier autorig output
+    (which a new one may replace): checked before any work, so a bad ``-o`` costs nothing."""
+    if outdir.exists():
+        if not outdir.is_dir():
+            raise InputError(f"{outdir} exists and is not a folder")
+        entries = list(outdir.iterdir())
+        if entries and not any((outdir / m).exists() for m in _OUR_MARKERS):
+            raise InputError(f"{outdir} exists and is not an autorig output folder; choose another -o")
+
+
+@contextmanager
+def atomic_output_dir(outdir: str | Path) -> Iterator[Path]:
+    """Write a folder atomically: yields a temporary folder next to ``outdir``.
+
+    On normal exit the temporary folder replaces ``outdir`` (an earlier autorig output
+    there is replaced; any other non-empty folder is refused before anything is
+    written). On an exception the temporary folder is removed and ``outdir`` is left
+    as it was, so a failed run never leaves a half-written output.
+    """
+    import shutil
+
+    outdir = Path(outdir).absolute()
+    check_output_dir(outdir)
+    parent = outdir.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.tmp-", dir=parent))
+    try:
+        yield tmp
+        (tmp / OUTPUT_MARKER).write_text("written by autorig; a rerun with this folder as output replaces it\n")
+        # mkdtemp/mkstemp create private (0700/0600) entries; give the result the
+        # permissions an ordinary file written by this user would have.
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)
+        for f in tmp.rglob("*"):
+            os.chmod(f, (0o777 if f.is_dir() else 0o666) & ~umask)
+        if outdir.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=parent))
+            os.replace(outdir, old / "x")
+            os.replace(tmp, outdir)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, outdir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+@contextmanager
+def atomic_output_file(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path in ``path``'s folder; it replaces ``path`` on success only."""
+    path = Path(path).absolute()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise

@@ -77,7 +77,7 @@ def run_blender(task: str, timeout: float = TIMEOUT_S, **args) -> dict:
 
 
 def write_rigged_fbx(path: str | Path, result, timeout: float = TIMEOUT_S) -> dict:
-    """Write ``result`` (a :class:`autorig.pipeline.RigResult`) as an FBX: the T-pose mesh
+    """Write ``result`` (a :class:`autorig.stages.RigResult`) as an FBX: the T-pose mesh
     with its look (textures embedded), the 22 joints with Mixamo names, the skin, and
     the ``input_pose`` take, in the input's file units and stating that unit
     (``result.unit_meters``; metres when the input has none). Returns what the exporter

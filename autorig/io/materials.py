@@ -343,7 +343,7 @@ def split_corners(corner_vert: np.ndarray, tri_corner: np.ndarray, corner_attrs:
 
 
 def look_normals(result) -> list[np.ndarray] | None:
-    """Bind-pose normals of every primitive of ``result.look`` (a :class:`autorig.pipeline.RigResult`).
+    """Bind-pose normals of every primitive of ``result.look`` (a :class:`autorig.stages.RigResult`).
 
     Primitives whose input carried normals get them through the rig's skin (so hard
     edges and authored normals survive, :func:`bind_normals`); the others get smooth

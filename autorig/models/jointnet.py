@@ -455,6 +455,34 @@ def tta_logits(model: "JointNet", x: torch.Tensor) -> torch.Tensor:
     return tta_combine(*(model(tta_views(x, m))[-1].float() for m in (False, True)))
 
 
+def tta_halves(model, x, pool=None):
+    """The two halves of :func:`tta_logits`'s eight views: the last-stack
+    logits (4B, 22, r, r, r) of ``tta_views(x, False)`` and ``tta_views(x, True)``, the mirrored
+    half on ``pool``'s thread when given.
+
+    The halves are the same forward passes as there, and ``tta_combine`` sums the eight views in
+    the same order, so ``tta_combine(*tta_halves(...))`` is bit-identical to ``tta_logits``
+    (tests/test_pipeline_overlap.py checks it); with one torch thread per caller, the halves
+    then run on two cores.
+    """
+
+    def half(mirror: bool):
+        # inference_mode is per thread: the caller's does not reach the pool's thread.
+        with torch.inference_mode():
+            return model(tta_views(x, mirror))[-1].float()
+
+    if pool is None:
+        return half(False), half(True)
+    mirrored = pool.submit(half, True)
+    return half(False), mirrored.result()
+
+
+def tta_logits_overlapped(model, x, pool):
+    """:func:`tta_logits` with its mirrored half on ``pool``'s thread
+    (:func:`tta_halves`)."""
+    return tta_combine(*tta_halves(model, x, pool))
+
+
 # --------------------------------------------------------------------------- labelled sides in a canonical facing
 #
 # Why: a JointNet that sees every yaw cannot tell its left from its right at the cpu profile's size, so

@@ -92,6 +92,25 @@ def knn_neighbours(verts: np.ndarray, k: int) -> np.ndarray:
     return np.concatenate([np.arange(V)[:, None], pairs[:, 1].reshape(V, kk)], axis=1)
 
 
+def skinnet_item(verts, faces, bone_dist, joints, knn: int, tau: float, tables=None) -> dict:
+    """One mesh's SkinNet input, built exactly as :class:`autorig.train.datasets.SkinNetDataset` builds it.
+
+    ``tables``: ``skinnet_tables(verts, faces, knn)``, when already computed."""
+    verts = np.asarray(verts, dtype=np.float64)
+    mesh_nbr, knn_nbr = tables if tables is not None else skinnet_tables(verts, faces, knn)
+    return {"x": vertex_features(verts, bone_dist, joints, tau), "mesh_nbr": mesh_nbr, "knn_nbr": knn_nbr}
+
+
+def skinnet_tables(verts, faces, knn: int) -> tuple[np.ndarray, np.ndarray]:
+    """SkinNet's neighbour tables of a mesh (they depend on the mesh alone, not on the joints).
+
+    Returns ``(mesh_nbr (V, D), knn_nbr (V, knn + 1))`` as :func:`skinnet_item` uses them."""
+    from autorig.geometry.mesh_ops import mesh_edges
+
+    verts = np.asarray(verts, dtype=np.float64)
+    return mesh_neighbours(np.asarray(mesh_edges(faces)), len(verts)), knn_neighbours(verts, knn)
+
+
 @dataclass
 class GraphBatch:
     """Meshes concatenated into one graph.

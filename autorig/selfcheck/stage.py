@@ -22,7 +22,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autorig.selfcheck.checks import VIEW_AGREE_VOXELS, RigChecks, adjacent_face_pairs, compute_checks
+from autorig.selfcheck.checks import (
+    VIEW_AGREE_VOXELS,
+    RigChecks,
+    adjacent_face_pairs,
+    bone_length_ratios,
+    compute_checks,
+    joints_outside,
+)
 from autorig.selfcheck.verdict import Verdict, judge
 from autorig.skeleton import JOINT_NAMES, NUM_JOINTS
 
@@ -44,7 +51,7 @@ class Attempt:
     """One rig of a mesh: the pipeline's stage outputs, its checks and its verdict."""
 
     name: str
-    joints: object      # autorig.pipeline.Joints
+    joints: object      # autorig.stages.Joints
     rots: object        # Rotations
     skel: object        # BindSkeleton
     weights: object     # Weights
@@ -270,3 +277,47 @@ def side_swap_permutation(part: str) -> np.ndarray:
         if n.startswith(("Left", "Right")) and n.replace("Left", "").replace("Right", "") in names:
             perm[j] = FLIP_PERMUTATION[j]
     return perm
+
+
+#: Left/right bone length ratio above this is reported as an asymmetric skeleton.
+ASYMMETRY_RATIO = 1.5
+
+
+def skeleton_warnings(sdf, joints, skel) -> list[str]:
+    """What the predicted skeleton tells the user, one line each: joints outside the volume, a
+    very asymmetric skeleton (either: the mesh may not be a biped). ``sdf``: the pipeline's
+    :class:`autorig.stages.SDFStage`, ``joints``: :class:`~autorig.stages.Joints`, ``skel``:
+    :class:`~autorig.stages.BindSkeleton`."""
+    from autorig.stages import OUTSIDE_TOLERANCE
+
+    w = []
+    # A voxel of slack: the sampled SDF at the centre of a limb thinner than a voxel is
+    # positive even though the joint is inside.
+    tol = OUTSIDE_TOLERANCE + float(sdf.sdf.spec.voxel_size)
+    outside = [JOINT_NAMES[j] for j in joints_outside(sdf.sdf.sample(joints.positions), tol)]
+    if outside:
+        w.append(f"{len(outside)} predicted joints lie outside the volume ({', '.join(outside)}); "
+                 "the mesh may not be a biped")
+    bad = [f"{JOINT_NAMES[left][4:]} {r:.1f}x" for left, r in bone_length_ratios(skel.bind_joints, 0.02).items()
+           if r > ASYMMETRY_RATIO]
+    if bad:
+        w.append(f"the skeleton is very asymmetric (left/right bone length ratio: {', '.join(bad)}); "
+                 "the mesh may not be a biped")
+    return w
+
+
+def selfcheck_warnings(check) -> list[str]:
+    """What the self-check (:class:`SelfCheck`) tells the user, one line each."""
+    w = []
+    first = check.first_verdict
+    if check.chosen != "first" or any(a.get("repaired_vertices") for a in check.attempts[:1]):
+        fixed = [a for a in check.attempts if a["name"] == check.chosen][0]
+        how = f"the second try's {check.chosen!r} rig" if check.chosen != "first" else "the rig"
+        rep_n = f" after re-solving the weights of {fixed['repaired_vertices']} torn vertices" \
+            if fixed["repaired_vertices"] else ""
+        w.append(f"self-check: the first rig was {first.verdict} (score {first.score:.2f}); kept {how}{rep_n}, "
+                 f"{check.verdict.verdict} (score {check.verdict.score:.2f})")
+    if check.verdict.verdict != "good":
+        w.append(f"self-check: the rig is {check.verdict.verdict} (score {check.verdict.score:.2f}): "
+                 f"{', '.join(check.verdict.reasons)}; open it before using it")
+    return w
