@@ -37,15 +37,18 @@
 #      beside it FacingNet fine-tuned on the same data (its facing picks the turn at inference). Trained to
 #      convergence over several sessions: a session that ends mid-run commits each run's last.pt and
 #      metrics.csv under training/ (scripts/training_state.sh save), and a new machine restores them
-#      (restore, done here) and resumes. Then RotNet and SkinNet are fine-tuned on its predictions and the
-#      four networks exported to RUNS/sides/export; they ship (copied to autorig/weights) only where the
-#      validation split says they beat the shipped release (docs/training.md).
+#      (restore, done here) and resumes. Then RotNet is fine-tuned on its predictions and the four networks
+#      (the shipped SkinNet) exported to RUNS/sides/export; they ship (copied to autorig/weights) only where
+#      the validation split says they beat the release before (docs/training.md).
+#
+#   9. sides_skin: SkinNet fine-tuned on stage 8's predicted joints, exported with stage 8's other
+#      networks to RUNS/sides/export_skin (SIDES_RUNS=DIR names stage 8's runs folder).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stage sides only
-#                when named); BASE_WEIGHTS=DIR with
+#   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides and
+#                sides_skin only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -60,6 +63,17 @@ STAGES=${STAGES:-base finetune refine weld cross elbow descent}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
+# predictions RUN SPLIT: RUN/jointnet/tuned.pt's joints on SPLIT of $DATA read with RUN/facingnet/best.pt's
+# facing, in two halves side by side (one thread each), then assembled into RUN/pred_SPLIT.npz
+predictions() {
+  for part in 0/2 1/2; do
+    python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$1/facingnet/best.pt" \
+      --data "$DATA" --split "$2" --part "$part" --out "$1/pred_$2.npz" --threads 1 &
+  done
+  wait
+  python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$1/facingnet/best.pt" \
+    --data "$DATA" --split "$2" --out "$1/pred_$2.npz"
+}
 # rotnet_on_predictions RUN FACINGNET ROTNET_INIT: JointNet's own errors on the training split of
 # $DATA (RUN/jointnet/tuned.pt; plain forward pass: 8-view averaging would triple the time), then
 # RotNet fine-tuned from ROTNET_INIT on them into RUN/rotnet
@@ -274,34 +288,37 @@ if [[ " $STAGES " == *" sides "* ]]; then
   for net in rotnet skinnet; do
     [ -f "$R8/init/$net.pt" ] || cp "${PREV_WEIGHTS:-autorig/weights}/$net.pt" "$R8/init/$net.pt"
   done
-  # its own predictions on the training and validation splits (read as the pipeline reads: FacingNet's
-  # turn and the mirrored view), two halves in parallel on the two cores, then assembled
+  # its own predictions on the training split (read as the pipeline reads: FacingNet's turn and the
+  # mirrored view), two halves in parallel on the two cores, then assembled; RotNet fine-tuned from the
+  # shipped one with those joints among its inputs; exported beside the shipped SkinNet
+  predictions "$R8" train
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R8/rotnet") \
+    data.root="$DATA" out_dir="$R8/rotnet" threads="$THREADS" train.epochs=60 \
+    train.init_from="$R8/init/rotnet.pt" augment.noise_std=0.04 augment.predictions="$R8/pred_train.npz"
+  python scripts/export_weights.py --jointnet "$R8/jointnet/tuned.pt" --rotnet "$R8/rotnet/best.pt" \
+    --skinnet "$R8/init/skinnet.pt" --facingnet "$FN" --rotnet-views 4 --out "$R8/export"
+fi
+
+if [[ " $STAGES " == *" sides_skin "* ]]; then
+  # 9. SkinNet fine-tuned on stage sides' predicted joints (bone distances of the predicted skeleton half of
+  #    the time, ground-truth targets; validation on the predicted joints too), exported with stage sides'
+  #    other three networks
+  R8=${SIDES_RUNS:-$RUNS/sides}
+  DATA="$ROOT/cpu_all"
+  FN="$R8/facingnet/best.pt"
+  predictions "$R8" val
   for split in train val; do
-    for part in 0/2 1/2; do
-      python scripts/predict_joints.py --checkpoint "$R8/jointnet/tuned.pt" --facing "$FN" --data "$DATA" \
-        --split "$split" --part "$part" --out "$R8/pred_$split.npz" --threads 1 &
-    done
-    wait
-    python scripts/predict_joints.py --checkpoint "$R8/jointnet/tuned.pt" --facing "$FN" --data "$DATA" \
-      --split "$split" --out "$R8/pred_$split.npz"
     for part in 0/2 1/2; do
       python scripts/predicted_features.py --predictions "$R8/pred_$split.npz" --data "$DATA" --split "$split" \
         --part "$part" --out "$R8/features_$split" &
     done
     wait
   done
-  # RotNet and SkinNet fine-tuned from the shipped ones on those predictions (RotNet: its joints as inputs;
-  # SkinNet: bone distances of the predicted skeleton half of the time, GT targets), side by side
-  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R8/rotnet") \
-    data.root="$DATA" out_dir="$R8/rotnet" threads=1 train.epochs=60 \
-    train.init_from="$R8/init/rotnet.pt" augment.noise_std=0.04 augment.predictions="$R8/pred_train.npz" &
-  rn=$!
   python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R8/skinnet") \
-    data.root="$DATA" out_dir="$R8/skinnet" threads=1 train.epochs=2 train.lr=1.5e-3 \
+    data.root="$DATA" out_dir="$R8/skinnet" threads="$THREADS" train.epochs=2 train.lr=1.5e-3 \
     train.init_from="$R8/init/skinnet.pt" train.val_every_steps=500 \
     augment.predicted_features="$R8/features_train" augment.prediction_prob=0.5 \
     augment.val_predicted_features="$R8/features_val" train.best_metric=valpf/kind_mean/l1
-  wait "$rn"
   python scripts/export_weights.py --jointnet "$R8/jointnet/tuned.pt" --rotnet "$R8/rotnet/best.pt" \
-    --skinnet "$R8/skinnet/best.pt" --facingnet "$FN" --rotnet-views 4 --out "$R8/export"
+    --skinnet "$R8/skinnet/best.pt" --facingnet "$FN" --rotnet-views 4 --out "$R8/export_skin"
 fi
