@@ -82,8 +82,9 @@ def write_outputs(result, folder: Path, formats=DEFAULT_FORMATS, title: str | No
     ``compress`` applies to rigged.glb only."""
     written: list[str] = []
     times: dict[str, float] = {}
-    writers = {"glb": lambda r, p: write_glb(r, p, compress=compress), "obj": write_obj, "bvh": write_skeleton_bvh, "npz": write_weights_npz,
-               "rig": write_rig_txt, "png": lambda r, p: write_preview(r, p, title=title), "fbx": write_fbx}
+    writers = {"glb": lambda r, p: write_glb(r, p, compress=compress), "obj": write_obj, "bvh": write_skeleton_bvh,
+               "npz": write_weights_npz, "rig": write_rig_txt, "png": lambda r, p: write_preview(r, p, title=title),
+               "fbx": write_fbx}
     for f in formats:
         if f == "json":
             continue

@@ -4,8 +4,9 @@ Usage: ``python -m autorig.io._blender_worker REQUEST.json``; the request holds 
 and ``out``. Tasks:
 
 - ``glb_to_fbx`` (``glb``, ``fbx``, ``unit_meters``): import with Blender's glTF importer
-  (the GLB in file units), export with its FBX exporter in the unit ``unit_meters`` names (armature and meshes, no leaf bones, textures embedded, one take
-  per NLA strip, i.e. per glTF animation, named as the animation).
+  (the GLB in file units), export with its FBX exporter in the unit ``unit_meters`` names
+  (armature and meshes, no leaf bones, textures embedded, one take per NLA strip, i.e. per
+  glTF animation, named as the animation).
 - ``inspect`` (``path``, ``frames``, ``action``): import a GLB/glTF/FBX with Blender's
   importer and report bones, meshes, UV layers, materials, images, actions and the
   armature-deformed vertices at the given frames (see
@@ -132,8 +133,8 @@ def glb_to_fbx(bpy, req: dict) -> dict:
     sc.unit_settings.scale_length = float(req.get("unit_meters") or 1.0)
     bpy.ops.export_scene.fbx(
         filepath=req["fbx"], object_types={"ARMATURE", "MESH"}, use_mesh_modifiers=False,
-        add_leaf_bones=False, apply_scale_options="FBX_SCALE_UNITS", bake_anim=take is not None, bake_anim_use_all_actions=False,
-        bake_anim_use_nla_strips=False, bake_anim_force_startend_keying=True, path_mode="COPY",
+        add_leaf_bones=False, apply_scale_options="FBX_SCALE_UNITS", bake_anim=take is not None,
+        bake_anim_use_all_actions=False, bake_anim_use_nla_strips=False, bake_anim_force_startend_keying=True, path_mode="COPY",
         embed_textures=True, axis_forward="-Z", axis_up="Y")
     return {"bones": [b.name for b in arm.data.bones],
             "meshes": [o.name for o in bpy.data.objects if o.type == "MESH"],
