@@ -224,6 +224,10 @@ def test_compress_in_a_batch_and_a_bad_method(tmp_path):
     bad = subprocess.run(cmd + ["-o", str(tmp_path / "x"), "--compress", "zip"], capture_output=True, text=True,
                          env=env, timeout=120)
     assert bad.returncode == 2 and "--compress" in bad.stderr and not (tmp_path / "x").exists()
+    no_glb = subprocess.run([*cmd[:5], "--format", "obj", "-o", str(tmp_path / "x"), "--compress", "draco"],
+                            capture_output=True, text=True, env=env, timeout=120)
+    assert no_glb.returncode == 2 and len(no_glb.stderr.strip().splitlines()) == 1 and "glb" in no_glb.stderr
+    assert not (tmp_path / "x").exists()
     proc = subprocess.run(cmd + ["-o", str(tmp_path / "out"), "--compress", "meshopt"], capture_output=True,
                           text=True, env=env, timeout=600)
     assert proc.returncode == 0, proc.stderr

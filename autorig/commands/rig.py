@@ -120,6 +120,8 @@ def run(args) -> int:
             require_bpy()  # one line naming the extra, before any input is read or folder made
         if args.no_preview and "png" in formats:
             formats.remove("png")
+        if getattr(args, "compress", None) and "glb" not in formats:
+            raise UsageError(f"--compress {args.compress} compresses rigged.glb: add glb to --format")
         if args.max_vertices is not None and args.max_vertices < 100:
             raise UsageError(f"--max-vertices must be at least 100, got {args.max_vertices}")
         if getattr(args, "jobs", 1) < 1:
