@@ -82,3 +82,46 @@ def test_a_mesh_turned_by_quarter_turns_gives_the_turned_skeleton(canonical_weig
     # turns (the turned mesh's SDF differs by up to 0.65 voxel in places; measured 0.006 H at most on the
     # joints). A turn undone the wrong way, or a facing in the wrong frame, moves joints by tenths of H.
     assert err.max() < 0.015, err.round(4)
+
+
+def test_given_joints_are_kept_with_a_canonical_jointnet(canonical_weights):
+    """``--joints`` with a labelled-sides network: given joints are kept exactly, and the joints of
+    parts no given joint touches keep their automatic places."""
+    from autorig.io.joints_file import GivenJoints
+    from autorig.skeleton import JOINT_INDEX, JOINT_NAMES
+
+    c = humanoid("walk", n=3000, yaw=30.0)
+    auto = _rig(canonical_weights, c.verts, c.faces)
+    knee = c.joints[JOINT_INDEX["LeftLeg"]].copy()
+    from autorig.pipeline import Pipeline
+
+    res = Pipeline(weights=canonical_weights).run((c.verts, c.faces), up_axis="Y",
+                                                  given_joints=GivenJoints({"LeftLeg": knee}, "test"))
+    np.testing.assert_allclose(res.posed_joints[JOINT_INDEX["LeftLeg"]], knee, atol=1e-9)
+    arms_and_spine = [JOINT_INDEX[n] for n in JOINT_NAMES if "Leg" not in n and "Foot" not in n and "Toe" not in n
+                      and n != "Hips"]
+    np.testing.assert_allclose(res.posed_joints[arms_and_spine], auto.posed_joints[arms_and_spine], atol=1e-9)
+
+
+def test_a_given_joint_on_the_other_sides_chain_exchanges_that_limb_pair():
+    """The user names the sides: a left knee given on the automatic right knee makes that leg the
+    left one (both leg chains exchanged); the arms and spine are untouched."""
+    from autorig.models.given_decode import labelled_with_given
+    from autorig.skeleton import JOINT_INDEX, JOINT_NAMES
+
+    rng = np.random.default_rng(0)
+    auto = rng.normal(size=(22, 3))
+    given = np.full((22, 3), np.nan)
+    given[JOINT_INDEX["LeftLeg"]] = auto[JOINT_INDEX["RightLeg"]] + 0.01
+    out = labelled_with_given(auto, given)
+    np.testing.assert_array_equal(out[JOINT_INDEX["LeftLeg"]], given[JOINT_INDEX["LeftLeg"]])
+    for n in ("UpLeg", "Foot", "ToeBase"):
+        np.testing.assert_array_equal(out[JOINT_INDEX["Left" + n]], auto[JOINT_INDEX["Right" + n]])
+        np.testing.assert_array_equal(out[JOINT_INDEX["Right" + n]], auto[JOINT_INDEX["Left" + n]])
+    np.testing.assert_array_equal(out[JOINT_INDEX["RightLeg"]], auto[JOINT_INDEX["LeftLeg"]])
+    rest = [i for i, n in enumerate(JOINT_NAMES) if not n.endswith(("UpLeg", "Leg", "Foot", "ToeBase"))]
+    np.testing.assert_array_equal(out[rest], auto[rest])
+    # given on its own side: nothing exchanged
+    given[JOINT_INDEX["LeftLeg"]] = auto[JOINT_INDEX["LeftLeg"]] + 0.01
+    out = labelled_with_given(auto, given)
+    np.testing.assert_array_equal(out[JOINT_INDEX["RightLeg"]], auto[JOINT_INDEX["RightLeg"]])

@@ -37,6 +37,37 @@ def given_mask(given: np.ndarray) -> np.ndarray:
     return np.all(np.isfinite(np.asarray(given, dtype=np.float64)), axis=-1)
 
 
+def labelled_with_given(automatic: np.ndarray, given: np.ndarray) -> np.ndarray:
+    """The skeleton with given joints for a labelled-sides network (``decode.canonical``).
+
+    Every heatmap of such a network is one joint of one side with a peak of its own, so the
+    automatic skeleton already is each joint's best place and nothing needs decoding again:
+    the given joints replace their rows. A limb pair whose given joints lie nearer the other
+    side's automatic chain than their own has its two chains exchanged first, so a given left
+    knee on what the network called the right leg names that leg left (the user names the sides).
+
+    Args:
+        automatic: (22, 3) the skeleton decoded without given joints.
+        given: (22, 3) positions of the given joints, NaN rows for the others.
+    Returns:
+        (22, 3) float64; ``out[g] == given[g]`` for every given row.
+    """
+    auto = np.asarray(automatic, dtype=np.float64)
+    given = np.asarray(given, dtype=np.float64)
+    g = given_mask(given)
+    out = auto.copy()
+    for left, right, _ in _PAIRS.values():
+        rows = [i for i in left + right if g[i]]
+        if not rows:
+            continue
+        own = sum(np.linalg.norm(given[i] - auto[i]) for i in rows)
+        other = sum(np.linalg.norm(given[i] - auto[FLIP_PERMUTATION[i]]) for i in rows)
+        if other < own:
+            out[list(left + right)] = auto[list(right + left)]
+    out[g] = given[g]
+    return out
+
+
 def decode_with_given(logits, sdf, origin, voxel_size: float, resolution: int, cfg: dict | None,
                       automatic: np.ndarray, given: np.ndarray) -> np.ndarray:
     """The skeleton with the given joints kept exactly and the others chosen around them.

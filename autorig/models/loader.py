@@ -91,10 +91,13 @@ class Models:
     def predict_joints_given(self, sdf, given: np.ndarray, pool=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`predict_joints` with joints fixed by hand: ``given`` (22, 3) in the SDF's
         frame, NaN rows for the others. Returns (joints, confidence, the automatic joints)."""
-        from autorig.models.given_decode import decode_with_given
+        from autorig.models.given_decode import decode_with_given, labelled_with_given
 
         auto, conf, (logits, vals, origin, vs, R, dec, _, _) = self._joints_and_heatmaps(sdf, pool)
-        pos = decode_with_given(logits, vals, origin, vs, R, dec, auto, given)
+        if dec.get("canonical"):
+            pos = labelled_with_given(auto, given)
+        else:
+            pos = decode_with_given(logits, vals, origin, vs, R, dec, auto, given)
         return pos, conf, auto
 
     def _joints_and_heatmaps(self, sdf, pool=None):
