@@ -44,15 +44,8 @@ from pathlib import Path
 import numpy as np
 
 from autorig.errors import (  # noqa: F401 - the input errors and exit codes are part of the pipeline's interface
-    EXIT_CODES,
-    DegenerateMeshError,
-    InputError,
-    MeshInputError,
-    NoMeshError,
-    NonFiniteError,
-    PointCloudError,
-    TooThinError,
-    UnreadableInputError,
+    EXIT_CODES, DegenerateMeshError, InputError, MeshInputError, NoMeshError, NonFiniteError, PointCloudError,
+    TooThinError, UnreadableInputError,
 )
 from autorig.geometry.mesh_ops import apply_transfer, decimate_staged, transfer_geometry, weld
 from autorig.io.validate import (  # noqa: F401 - SUPPORTED_EXTENSIONS and validate_mesh are part of the interface
@@ -66,17 +59,8 @@ from autorig.io.validate import (  # noqa: F401 - SUPPORTED_EXTENSIONS and valid
 from autorig.models.loader import Models
 from autorig.skeleton import JOINT_INDEX, JOINT_NAMES, PARENTS
 from autorig.stages import (  # noqa: F401 - the stage types are part of the pipeline's interface
-    OUTSIDE_TOLERANCE,
-    BindSkeleton,
-    BoneDistances,
-    Joints,
-    MeshStats,
-    PreparedMesh,
-    RigResult,
-    Rotations,
-    SDFStage,
-    Unposed,
-    Weights,
+    OUTSIDE_TOLERANCE, BindSkeleton, BoneDistances, Joints, MeshStats, PreparedMesh, RigResult, Rotations, SDFStage,
+    Unposed, Weights,
 )
 
 
