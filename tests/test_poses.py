@@ -460,3 +460,23 @@ def test_pose_cli_on_a_real_character(tmp_path, capsys):
     assert main(["pose", str(fbx), str(bvh), "--frames", "400", "-o", str(tmp_path / "out2")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "outside the clip" in err[0] and not (tmp_path / "out2").exists()
+
+
+def test_pose_command_writes_character_glb_in_metres(tmp_path):
+    """glTF's unit is the metre: character.glb stands at the character's height in metres (the bind
+    frame, height 1, scaled by ``meta["metres_per_unit"]``), while the arrays stay in bind units."""
+    import dataclasses
+
+    from autorig.commands.pose import make_pose_folder, read_pose_folder
+    from autorig.io.character import load_rigged
+
+    char = ball_character()
+    char = dataclasses.replace(char, meta={**char.meta, "metres_per_unit": 1.75})
+    bvh = moving_bvh(tmp_path / "walk.bvh", T=20)
+    man = make_pose_folder(char, bvh, tmp_path / "set", frames="0,5")
+    assert man["glb_metres_per_unit"] == 1.75
+    rc = load_rigged(tmp_path / "set" / "character.glb", anim=False)
+    bind_height = np.ptp(char.rest_verts[:, 1])
+    np.testing.assert_allclose(np.ptp(np.asarray(rc.rest_verts)[:, 1]), 1.75 * bind_height, rtol=1e-5)
+    d = read_pose_folder(tmp_path / "set")
+    np.testing.assert_allclose(d["rest_verts"], char.rest_verts)   # the ground truth is not scaled

@@ -25,7 +25,9 @@ Folder layout (the evaluation reads it; :func:`read_pose_folder` loads it)::
       rest.obj             the bind (T-pose) mesh
       rest_rig.txt         RigNet rig of the bind pose: joints, skin weights, hierarchy
       character.glb        the rigged character (GT weights, 22 Mixamo-named joints) with
-                           one animation "poses" holding the written frames, one per second
+                           one animation "poses" holding the written frames, one per second;
+                           in metres, as glTF's unit is (the bind frame scaled by the
+                           character's height in metres, manifest "glb_metres_per_unit")
       ground_truth.npz     all ground truth, P = number of written frames:
           frames       (P,)          int32   BVH frame index of each pose
           yaw_deg      (P,)          float64 yaw applied to each pose
@@ -252,14 +254,18 @@ def make_pose_folder(character, motion_path: str | Path, output: str | Path, *, 
             joint_names=np.array(JOINT_NAMES), parents=np.asarray(PARENTS, dtype=np.int32),
         )
         glb_written = False
+        # a viewer shows character.glb at the character's real size; a source without one stays at 1 m tall
+        glb_scale = float(char.meta.get("metres_per_unit") or 1.0)
         if glb:
             try:
                 from autorig.io.gltf import write_rigged_glb
             except ImportError:
                 write_rigged_glb = None
             if write_rigged_glb is not None:
-                anim = {"name": "poses", "times": np.arange(P, dtype=np.float64), "local_rot": local, "root_pos": root}
-                write_rigged_glb(tmp / "character.glb", rest_verts, faces, weights, rest, animations=[anim])
+                anim = {"name": "poses", "times": np.arange(P, dtype=np.float64), "local_rot": local,
+                        "root_pos": root * glb_scale}
+                write_rigged_glb(tmp / "character.glb", rest_verts * glb_scale, faces, weights, rest * glb_scale,
+                                 animations=[anim])
                 files.append("character.glb")
                 glb_written = True
         jm = rt.jmap
@@ -279,7 +285,7 @@ def make_pose_folder(character, motion_path: str | Path, output: str | Path, *, 
             "frames": [int(f) for f in idx], "yaw_deg": [float(y) for y in yaws],
             "selection": ({"frames": frames} if frames is not None else {"every": every} if every is not None
                           else {"max_frames": DEFAULT_MAX_FRAMES if max_frames is None else int(max_frames)}),
-            "glb": glb_written, "files": files,
+            "glb": glb_written, "glb_metres_per_unit": glb_scale, "files": files,
         }
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
         for d, _, fs in os.walk(tmp):

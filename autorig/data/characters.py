@@ -731,6 +731,8 @@ def load_rigged_character(path: str | Path, char_id: str | None = None, licence:
             # skin on bones beside the body's chain (hats, eyes), given to the nearest joint
             "reattached_bones": dict(c22.reattached),
             "file": str(path),
+            # metres per bind unit (the bind height is 1): the file's height in its unit, in metres
+            "metres_per_unit": float(h * float(getattr(rc, "unit_meters", 1.0) or 1.0)),
         },
     )
 
