@@ -6,8 +6,8 @@ is in the test split of ``configs/data/cpu_real.yaml`` too, the data the weights
 fine-tuned on), posed with 4 poses of the anatomical random sampler at the config's seed,
 from its test-split pose ids. Mocap is switched off (``HERMETIC_POSES``): the poses, and so
 the result, are the same on every machine, with or without ``../shared`` or Debian's BVH
-clips. Measured on exactly these poses with the shipped weights (stage ``descent``, model card):
-per pose 0.028, 0.029, 0.052, 0.032, mean 0.035 (stage ``refine``: 0.033; stage ``base``: 0.049).
+clips. Measured on exactly these poses with the shipped weights (stage ``sides``, model card):
+per pose 0.025, 0.032, 0.047, 0.049, mean 0.038 (stage ``descent``: 0.035; stage ``base``: 0.049).
 Broken or untrained
 weights land far above the bound (random initialisation scores about 0.3 heights).
 """
@@ -18,7 +18,7 @@ import pytest
 
 from conftest import HERMETIC_POSES, REPO_ROOT
 
-#: Measured mean MPJPE of the shipped weights on these 4 poses (0.035, model card), with margin;
+#: Measured mean MPJPE of the shipped weights on these 4 poses (0.038, model card), with margin;
 #: stage ``base`` (0.049) fails it.
 MPJPE_BOUND = 0.042
 
@@ -60,12 +60,13 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
     assert float(np.mean(errs)) < MPJPE_BOUND, errs
 
 
-#: Real test-split characters of ``configs/data/cpu_real.yaml`` (``real_characters.yaml``), with
-#: the measured mean MPJPE of the shipped weights on the 4 poses below, and a bound with margin:
-#: - AnimatedHuman (Mixamo rig): per pose 0.020, 0.051, 0.026, 0.030, mean 0.032 (stage ``descent``;
-#:   stage ``cross``: 0.043);
-#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.046, 0.065,
-#:   0.089, 0.075, mean 0.069 (stage ``cross``: 0.068; the release before it: 0.083). Built before the builder welded such
+#: Real test-split characters of ``configs/data/cpu_real.yaml`` and ``cpu_all.yaml``
+#: (``real_characters.yaml``), with the measured mean MPJPE of the shipped weights on the 4 poses
+#: below, and a bound with margin:
+#: - AnimatedHuman (Mixamo rig): per pose 0.017, 0.068, 0.017, 0.019, mean 0.030 (stage ``sides``;
+#:   stage ``descent``: 0.032);
+#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.050, 0.045,
+#:   0.054, 0.072, mean 0.055 (stage ``sides``; stage ``descent``: 0.069). Built before the builder welded such
 #:   meshes, its shards kept 10% of the ground-truth joints inside the legless decimated mesh; now 94%.
 REAL_CHARACTERS = {
     "rig_mixamo_named__AnimatedHuman": 0.055,
@@ -105,3 +106,55 @@ def test_shipped_weights_rig_a_held_out_real_character(held_out_real_character):
         errs.append(err)
     print(task.id, "per-pose MPJPE:", [round(float(e), 4) for e in errs], list(a["clips"]))
     assert float(np.mean(errs)) < REAL_CHARACTERS[task.id], errs
+
+
+#: The most common upload: a body in its exact T-pose or A-pose (40 degrees), at any yaw. Two held-out
+#: anny bodies of the test split of ``configs/data/cpu_all.yaml`` (the data the labelled-sides JointNet
+#: was trained on; one stylised, one not), 4 poses each, exact T- or A-poses drawn by the rest-pose
+#: source (3 T, 5 A) at the builder's random yaw. Measured with the shipped weights (stage ``sides``) on
+#: exactly these 8 meshes: 0.026, 0.025, 0.026, 0.028, 0.012, 0.011, 0.013, 0.014, mean 0.019, and no
+#: pair collapsed; the bound adds a margin. Stage ``descent`` (unlabelled pairs) scored a mean of 0.020
+#: but collapsed the clavicles on 7 of the 8, which is what the first assertion catches.
+REST_POSE_BODIES = ("anny_00006", "anny_00026")
+REST_MPJPE_BOUND = 0.025
+
+
+@pytest.fixture(scope="module")
+def rest_pose_bodies():
+    pytest.importorskip("anny")
+    from autorig.data.build import build_character, load_config, plan_characters
+
+    cfg = load_config(REPO_ROOT / "configs" / "data" / "cpu_all.yaml",
+                      ["poses.per_character=4", "poses.mix={rest: 1.0}", "poses.rest_kinds={tpose: 1, apose: 1}",
+                       "poses.rest_exact=1.0", "poses.tilt_prob=0"] + HERMETIC_POSES)
+    out = []
+    for task in plan_characters(cfg):
+        if task.id in REST_POSE_BODIES:
+            assert task.split == "test" and task.kind == "anny"
+            arrays, _ = build_character(task, cfg)
+            assert all(str(c).startswith(("rest:tpose", "rest:apose")) for c in arrays["clips"])
+            out.append((task, arrays))
+    assert len(out) == len(REST_POSE_BODIES)
+    return out
+
+
+def test_shipped_weights_keep_pairs_apart_on_t_and_a_poses(rest_pose_bodies):
+    """No clavicle, hip, foot or hand pair closer than half its true distance (the evaluator's
+    ``pairs collapsed``), on every one of the 8 meshes; and the MPJPE bound."""
+    from autorig.evaluate.metrics import COLLAPSE_PAIRS, collapsed_pairs
+    from autorig.pipeline import Pipeline
+    from autorig.skeleton import JOINT_NAMES
+
+    pipe = Pipeline(weights=None)
+    errs, collapsed = [], []
+    for task, a in rest_pose_bodies:
+        for p in range(a["verts"].shape[0]):
+            res = pipe.run((a["verts"][p].astype(np.float64), a["faces"]), up_axis="Y")
+            gt = a["joints"][p]
+            errs.append(np.linalg.norm(res.posed_joints - gt, axis=-1).mean() / float(a["norm_scale"][p]))
+            bad = collapsed_pairs(res.posed_joints, gt)
+            collapsed += [f"{task.id} {a['clips'][p]}: {JOINT_NAMES[i]}-{JOINT_NAMES[j]}"
+                          for (i, j), b in zip(COLLAPSE_PAIRS, bad) if b]
+    print("T/A-pose per-mesh MPJPE:", [round(float(e), 4) for e in errs])
+    assert not collapsed, collapsed
+    assert float(np.mean(errs)) < REST_MPJPE_BOUND, errs
