@@ -13,7 +13,8 @@ import numpy as np
 from autorig.errors import InputError, short_line
 
 CHECKPOINT_NAMES = {"jointnet": "jointnet.pt", "rotnet": "rotnet.pt", "skinnet": "skinnet.pt"}
-#: loaded when the folder has it: FacingNet, whose facing the joint decoder names the sides by
+#: loaded when the folder has it: FacingNet, whose facing turns a labelled-sides JointNet's grid
+#: (required then) or names the sides in the skeleton decoder
 OPTIONAL_CHECKPOINT_NAMES = {"facingnet": "facingnet.pt"}
 
 

@@ -1,6 +1,6 @@
 """The shipped network weights (see README.md in this folder, the model card).
 
-The three checkpoints are trained by ``scripts/train_release.sh`` from the project's own
+The checkpoints are trained by ``scripts/train_release.sh`` from the project's own
 configs and data builder, then stripped of optimiser state by ``scripts/export_weights.py``.
 """
 from __future__ import annotations
@@ -11,7 +11,9 @@ from autorig.errors import InputError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent
 CHECKPOINTS = ("jointnet.pt", "rotnet.pt", "skinnet.pt")
-#: used when present: the facing the joint decoder names the sides by (autorig/models/facingnet.py)
+#: used when present: FacingNet's facing (autorig/models/facingnet.py). A labelled-sides JointNet, the
+#: shipped one, needs it to pick the quarter turn it reads the body in; an unlabelled one's skeleton
+#: decoder names the sides by it
 OPTIONAL_CHECKPOINTS = ("facingnet.pt",)
 
 
