@@ -1,6 +1,7 @@
 """scripts/predict_joints.py: JointNet's predictions per shard, in the frame RotNet's dataset reads.
 
-Runs the shipped JointNet (its stored decoder, TTA off for speed) on small synthetic shards.
+Runs the shipped JointNet (its stored decoder, TTA off for speed; it reads the body turned by the
+shipped FacingNet's facing) on small synthetic shards.
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ from _synthetic_shards import make_dataset  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 CKPT = REPO / "autorig" / "weights" / "jointnet.pt"
+FACING = REPO / "autorig" / "weights" / "facingnet.pt"
 
 
 def _run(*args):
@@ -31,13 +33,15 @@ def synth(tmp_path_factory):
 def test_predictions_match_direct_decode_and_resume(synth, tmp_path):
     import torch
 
-    from autorig.models import load_model
+    from autorig.models import load_facingnet, load_model
+    from autorig.models.facingnet import facing_from_sdf
     from autorig.models.joint_decode import decode_joints
+    from autorig.models.jointnet import read_logits
     from autorig.train.checkpoint import load_checkpoint
     from autorig.train.datasets import JointNetDataset, RotNetDataset, list_shards
 
     out = tmp_path / "pred.npz"
-    r = _run("--checkpoint", CKPT, "--data", synth, "--split", "train", "--out", out, "--no-tta")
+    r = _run("--checkpoint", CKPT, "--facing", FACING, "--data", synth, "--split", "train", "--out", out, "--no-tta")
     assert r.returncode == 0, r.stderr[-2000:]
     with np.load(out, allow_pickle=False) as z:
         pred = {k: z[k] for k in z.files}
@@ -49,10 +53,13 @@ def test_predictions_match_direct_decode_and_resume(synth, tmp_path):
     R = int(model.hparams["resolution"])
     ds = JointNetDataset(shards[:1], resolution=R, clip_voxels=float(model.hparams.get("clip_voxels", 8.0)))
     b = ds[0]
+    dec = {**model.decode, "tta": False}
     with torch.inference_mode():
-        lg = model(torch.from_numpy(b["input"])[None])[-1]
+        facing = facing_from_sdf(load_facingnet(FACING).eval(), torch.from_numpy(b["sdf"])[None],
+                                 float(b["voxel_size"]))
+        lg = read_logits(model, torch.from_numpy(b["input"])[None], dec, facing)
     j = decode_joints(lg, torch.from_numpy(b["sdf"])[None], b["origin"][None].astype(np.float64),
-                      np.array([float(b["voxel_size"])]), R, dict(model.decode))[0]
+                      np.array([float(b["voxel_size"])]), R, dec, facing=facing)[0]
     np.testing.assert_allclose(pred[ds.characters[0]][0], j, atol=1e-5)
     assert pred[ds.characters[0]].shape == (2, 22, 3)
 
@@ -67,7 +74,7 @@ def test_predictions_match_direct_decode_and_resume(synth, tmp_path):
     kept_mtime = files[0].stat().st_mtime_ns
     files[1].unlink()
     out.unlink()
-    r = _run("--checkpoint", CKPT, "--data", synth, "--split", "train", "--out", out, "--no-tta")
+    r = _run("--checkpoint", CKPT, "--facing", FACING, "--data", synth, "--split", "train", "--out", out, "--no-tta")
     assert r.returncode == 0, r.stderr[-2000:]
     assert files[0].stat().st_mtime_ns == kept_mtime and files[1].exists()
     with np.load(out, allow_pickle=False) as z:
@@ -83,11 +90,18 @@ def test_bad_checkpoint_is_one_line(synth, tmp_path):
     assert not (tmp_path / "x.npz").exists()
 
 
+def test_a_labelled_sides_jointnet_without_facing_is_one_line(synth, tmp_path):
+    r = _run("--checkpoint", CKPT, "--data", synth, "--out", tmp_path / "x.npz")
+    assert r.returncode == 1
+    assert r.stderr.strip().count("\n") == 0 and "give --facing" in r.stderr
+    assert not (tmp_path / "x.npz").exists()
+
+
 def test_parts_in_separate_processes_assemble_to_the_same_file(synth, tmp_path):
     """--part I/K splits the shards between processes; no .npz until the assembling run, which
     then equals a single process's file."""
     one, split = tmp_path / "one.npz", tmp_path / "split.npz"
-    common = ("--checkpoint", CKPT, "--data", synth, "--split", "train", "--no-tta")
+    common = ("--checkpoint", CKPT, "--facing", FACING, "--data", synth, "--split", "train", "--no-tta")
     assert _run(*common, "--out", one).returncode == 0
     for part in ("0/2", "1/2"):
         r = _run(*common, "--out", split, "--part", part)
