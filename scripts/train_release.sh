@@ -42,7 +42,8 @@
 #      the validation split says they beat the release before (docs/training.md).
 #
 #   9. sides_skin: SkinNet fine-tuned on stage 8's predicted joints, exported with stage 8's other
-#      networks to RUNS/sides/export_skin (SIDES_RUNS=DIR names stage 8's runs folder).
+#      networks to RUNS/sides/export_skin (SIDES_RUNS=DIR names stage 8's runs folder). Run once: no gain
+#      on validation, so stage 8's export (the kept SkinNet) ships (docs/releases/sides.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
