@@ -234,6 +234,7 @@ def make_pose_folder(character, motion_path: str | Path, output: str | Path, *, 
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.tmp-", dir=parent))
     try:
+        from autorig.io.atomic import swap_into_place
         from autorig.io.exchange import write_rignet_rig
 
         (tmp / "poses").mkdir()
@@ -292,13 +293,7 @@ def make_pose_folder(character, motion_path: str | Path, output: str | Path, *, 
             os.chmod(d, 0o755)
             for f in fs:
                 os.chmod(os.path.join(d, f), 0o644)
-        if output.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{output.name}.old-", dir=parent))
-            os.replace(output, old / output.name)
-            os.replace(tmp, output)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, output)
+        swap_into_place(tmp, output)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -113,16 +113,25 @@ def atomic_output_dir(outdir: str | Path) -> Iterator[Path]:
         os.chmod(tmp, 0o777 & ~umask)
         for f in tmp.rglob("*"):
             os.chmod(f, (0o777 if f.is_dir() else 0o666) & ~umask)
-        if outdir.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{outdir.name}.old-", dir=parent))
-            os.replace(outdir, old / "x")
-            os.replace(tmp, outdir)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, outdir)
+        swap_into_place(tmp, outdir)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def swap_into_place(tmp: Path, dest: Path) -> None:
+    """Put the finished folder ``tmp`` at ``dest`` (same parent folder): a folder already there is
+    moved aside first and removed only after ``tmp`` took its place, so ``dest`` is never missing
+    and never half-written."""
+    import shutil
+
+    if dest.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{dest.name}.old-", dir=dest.absolute().parent))
+        os.replace(dest, old / "x")
+        os.replace(tmp, dest)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, dest)
 
 
 @contextmanager
