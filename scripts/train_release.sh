@@ -45,11 +45,17 @@
 #      networks to RUNS/sides/export_skin (SIDES_RUNS=DIR names stage 8's runs folder). Run once: no gain
 #      on validation, so stage 8's export (the kept SkinNet) ships (docs/releases/sides.md).
 #
+#  10. facing: a wider FacingNet (profile paper: width 16, hidden 256, at batch 16) trained from scratch on
+#      configs/data/cpu_all.yaml (stage 8's fine-tuned width-8 network underfits: its training loss stayed
+#      at 1 - cos = 0.18), exported with stage 8's other networks to RUNS/facing/export; it ships only where
+#      the validation split says it beats stage 8's FacingNet (docs/releases/). Run within one session: its
+#      checkpoint with the optimiser state is over training/'s 10 MB, so it is not saved there.
+#
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
-#   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides and
-#                sides_skin only when named); BASE_WEIGHTS=DIR with
+#   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
+#                sides_skin and facing only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -322,4 +328,17 @@ if [[ " $STAGES " == *" sides_skin "* ]]; then
     augment.val_predicted_features="$R8/features_val" train.best_metric=valpf/kind_mean/l1
   python scripts/export_weights.py --jointnet "$R8/jointnet/tuned.pt" --rotnet "$R8/rotnet/best.pt" \
     --skinnet "$R8/skinnet/best.pt" --facingnet "$FN" --rotnet-views 4 --out "$R8/export_skin"
+fi
+
+if [[ " $STAGES " == *" facing "* ]]; then
+  # 10. a wider FacingNet from scratch on stage sides' data, exported with stage sides' other networks
+  R8=${SIDES_RUNS:-$RUNS/sides}
+  R10="$RUNS/facing"
+  DATA="$ROOT/cpu_all"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R10/facingnet") profile=paper \
+    data.root="$DATA" out_dir="$R10/facingnet" threads="$THREADS" train.batch_size=16 train.epochs=30 \
+    train.val_every_steps=500
+  python scripts/export_weights.py --jointnet "$R8/jointnet/tuned.pt" --rotnet "$R8/rotnet/best.pt" \
+    --skinnet "$R8/init/skinnet.pt" --facingnet "$R10/facingnet/best.pt" --rotnet-views 4 --out "$R10/export"
 fi

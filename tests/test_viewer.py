@@ -302,7 +302,7 @@ class _WebSocket:
 class _Browser:
     """Headless Chromium with one page, driven over the DevTools protocol."""
 
-    def __init__(self, exe: str, width: int = 960, height: int = 720):
+    def __init__(self, exe: str, width: int = 960, height: int = 720, extra_args: tuple[str, ...] = ()):
         self.profile = tempfile.mkdtemp(prefix="autorig-chromium-")
         # The flags keep Chromium off the network (this machine has none) and give it a
         # software WebGL (SwiftShader) where there is no GPU.
@@ -311,7 +311,7 @@ class _Browser:
              "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update",
              "--disable-sync", "--disable-extensions", "--disable-default-apps", "--mute-audio",
              f"--user-data-dir={self.profile}", f"--window-size={width},{height}", "--remote-debugging-port=0",
-             "--remote-allow-origins=*", "about:blank"],
+             "--remote-allow-origins=*", *extra_args, "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         port_file = Path(self.profile) / "DevToolsActivePort"
         t0 = time.monotonic()
@@ -736,3 +736,93 @@ def test_edit_drag_a_joint_and_rerig(browser, rig_folder, tmp_path):
         np.testing.assert_allclose(saved["LeftForeArm"], dropped, atol=1e-5 * H)  # the demo's file is Y up
     finally:
         v.stop()
+
+
+class _ForeignSite:
+    """Another web site on this machine (its own port, so another origin): it serves ``page`` at /."""
+
+    def __init__(self, page: str):
+        import threading
+        from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+        data = page.encode()
+
+        class H(BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html; charset=utf-8")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+            def log_message(self, *a):
+                pass
+
+        self.srv = ThreadingHTTPServer(("127.0.0.1", 0), H)
+        self.url = f"http://127.0.0.1:{self.srv.server_address[1]}/"
+        threading.Thread(target=self.srv.serve_forever, daemon=True).start()
+
+    def close(self) -> None:
+        self.srv.shutdown()
+        self.srv.server_close()
+
+
+def test_edit_refuses_cross_site_and_rebound_pages(rig_folder, tmp_path):
+    """What a hostile page in the user's browser can try against ``autorig view --edit``, in Chromium
+    itself (the browser's own Origin and Host headers, preflights and form posts, not hand-made ones):
+
+    - another site (another port of 127.0.0.1, so another origin) that knows the write token:
+      a CORS fetch with the token header (its preflight is not answered, so the POST is never sent),
+      a no-cors fetch (no custom header can ride on it), and a plain form post: all refused;
+    - DNS rebinding: a name the attacker controls resolving to 127.0.0.1 (Chromium's host resolver
+      rules stand in for the attacker's DNS), so the attacker's page is same-origin with the server
+      under its own name: the page itself and a same-origin POST with the token are refused (Host).
+
+    Nothing in the folder changes."""
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("no Chromium here (Debian: apt-get install chromium; or set AUTORIG_CHROMIUM)")
+    folder = tmp_path / "edit"
+    shutil.copytree(rig_folder, folder)
+    snapshot = {f.name: f.read_bytes() for f in folder.iterdir() if f.is_file()}
+    v = _ViewProcess(folder, "--edit")
+    port = urlsplit(v.url).port
+    token = v.url.split("?token=", 1)[1]
+    api = f"http://127.0.0.1:{port}/api/rig"
+    body = json.dumps({"joints": {}})
+    site = _ForeignSite(f"""<!doctype html><title>elsewhere</title>
+<form id="f" method="post" action="{api}" enctype="text/plain"><input name='{{"joints":{{}},"x":"' value='"}}'></form>""")
+    b = _Browser(exe, extra_args=("--host-resolver-rules=MAP rebind.test 127.0.0.1",))
+    try:
+        b.call("Page.navigate", url=site.url)
+        b.wait_for("document.readyState === 'complete' && document.title === 'elsewhere'")
+        # a CORS fetch with the token: the preflight (OPTIONS) gets no CORS answer, so the browser rejects
+        # the fetch without sending the POST
+        r = b.js(f"fetch('{api}', {{method: 'POST', headers: {{'Content-Type': 'application/json', "
+                 f"'X-Autorig-Token': '{token}'}}, body: '{body}'}}).then((r) => 'sent ' + r.status, (e) => 'rejected')")
+        assert r == "rejected"
+        # a no-cors fetch reaches the server (the browser cannot read the answer): Origin is the other site's
+        assert b.js(f"fetch('{api}', {{method: 'POST', mode: 'no-cors', headers: {{'Content-Type': 'text/plain'}}, "
+                    f"body: '{body}'}}).then((r) => r.type)") == "opaque"
+        # a form post navigates to the server's answer: the refusal
+        b.js("document.getElementById('f').submit()")
+        b.wait_for(f"location.port === '{port}' && document.readyState === 'complete'")
+        assert "cross-origin request" in b.js("document.body.innerText")
+
+        # DNS rebinding: the page under the attacker's name is refused, and so is its same-origin POST
+        rebound = f"http://rebind.test:{port}"
+        b.call("Page.navigate", url=f"{rebound}/?token={token}")
+        b.wait_for(f"location.host === 'rebind.test:{port}' && document.readyState === 'complete'")
+        assert "unknown Host" in b.js("document.body.innerText")
+        assert b.js("typeof window.autorigViewer") == "undefined"
+        st = b.js(f"fetch('{rebound}/api/rig', {{method: 'POST', headers: {{'Content-Type': 'application/json', "
+                  f"'X-Autorig-Token': '{token}'}}, body: '{body}'}}).then((r) => r.status)")
+        assert st == 403
+        assert b.js(f"fetch('{rebound}/files/report.json').then((r) => r.status)") == 403  # nothing can be read
+    finally:
+        b.close()
+        site.close()
+        code, out, err = v.stop()
+    assert code == 0, err
+    after = {f.name: f.read_bytes() for f in folder.iterdir() if f.is_file()}
+    assert after == snapshot
