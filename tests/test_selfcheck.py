@@ -159,7 +159,14 @@ def test_bind_angles_see_a_leg_on_the_wrong_side():
     assert C.bind_bone_angles(t[perm], t, C.AXIAL_BONES).max() > 90
     # the feet face +Z in the template: its sides agree with them, a swapped chain flips two pairs
     assert C.side_flips(t) == 0 and C.side_flips(t[perm]) == 2
-    assert C.side_flips(t[side_swap_permutation("both")]) == 4
+    assert C.side_flips(t[side_swap_permutation("arms")]) == 2
+    # every limb against the feet is a whole mirror image: it agrees with itself, so it counts none
+    assert C.side_flips(t[side_swap_permutation("both")]) == 0
+    # one pair against the other three
+    one = np.arange(NUM_JOINTS)
+    ia, ib = JOINT_INDEX["LeftArm"], JOINT_INDEX["RightArm"]
+    one[ia], one[ib] = ib, ia
+    assert C.side_flips(t[one]) == 1
     assert C.side_flips(t * np.array([-1.0, 1.0, -1.0])) == 0        # turned to face -Z: still agrees
 
 

@@ -209,12 +209,18 @@ SIDE_PAIRS = ("UpLeg", "Leg", "Arm", "ForeArm")
 
 
 def side_flips(posed_joints: np.ndarray, min_offset: float = 0.3) -> float:
-    """How many of the :data:`SIDE_PAIRS` are named against the facing of the feet.
+    """How many of the :data:`SIDE_PAIRS` are named against the others: a rig whose limbs do not
+    agree among themselves which side is left (0, 1 or 2; a whole mirror image counts 0).
 
     The feet point forward whatever their names (the mean horizontal Foot -> ToeBase direction of
     both), the spine points up (Hips -> Neck), so the character's left is ``up x forward`` (Mixamo:
-    facing +Z, left +X). A pair counts when its left joint lies on the right side by more than
-    ``min_offset`` of the pair's distance. NaN when the feet give no horizontal direction.
+    facing +Z, left +X). A pair is against the feet when its left joint lies on the right side by
+    more than ``min_offset`` of the pair's distance; the answer is the smaller of the pairs against
+    the feet and the pairs with them. Why not the count against the feet alone: the sides come
+    from FacingNet's facing, and where every limb disagreed with the feet (3 or 4 pairs, five
+    validation rigs of the labelled-sides release), the feet were wrong each time: the evaluator
+    found none of those rigs mirrored. A chain named against the rest of the body is a
+    contradiction whichever facing is right. NaN when the feet give no horizontal direction.
 
     Args:
         posed_joints: (22, 3).
@@ -231,7 +237,7 @@ def side_flips(posed_joints: np.ndarray, min_offset: float = 0.3) -> float:
     for name in SIDE_PAIRS:
         d = j[_J["Left" + name]] - j[_J["Right" + name]]
         n += int(np.dot(d, left) < -min_offset * max(np.linalg.norm(d), 1e-12))
-    return float(n)
+    return float(min(n, len(SIDE_PAIRS) - n))
 
 
 def bind_bone_angles(bind_joints: np.ndarray, template_joints: np.ndarray, bones) -> np.ndarray:
