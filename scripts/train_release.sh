@@ -342,3 +342,20 @@ if [[ " $STAGES " == *" facing "* ]]; then
   python scripts/export_weights.py --jointnet "$R8/jointnet/tuned.pt" --rotnet "$R8/rotnet/best.pt" \
     --skinnet "$R8/init/skinnet.pt" --facingnet "$R10/facingnet/best.pt" --rotnet-views 4 --out "$R10/export"
 fi
+
+if [[ " $STAGES " == *" jitter "* ]]; then
+  # 11. JointNet fine-tuned from stage sides' with the facing that picks each training grid's quarter turn
+  #     jittered twice as much (30 degrees std, not 15), so that a FacingNet error past 45 degrees (a quarter
+  #     turn off) is seen in training; exported with stage sides' RotNet and SkinNet and FACING_CK's FacingNet
+  R8=${SIDES_RUNS:-$RUNS/sides}
+  R11="$RUNS/jitter"
+  DATA="$ROOT/cpu_all"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R11/jointnet") profile=cpu_sides \
+    data.root="$DATA" out_dir="$R11/jointnet" threads="$THREADS" train.init_from="$R8/jointnet/tuned.pt" \
+    augment.facing_noise_deg=30.0 train.lr=3.0e-4 train.epochs=2 train.val_every_steps=500 \
+    train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
+  python scripts/export_weights.py --jointnet "$R11/jointnet/last.pt" --rotnet "$R8/rotnet/best.pt" \
+    --skinnet "$R8/init/skinnet.pt" --facingnet "${FACING_CK:-$R8/facingnet/best.pt}" --rotnet-views 4 \
+    --out "$R11/export"
+fi
