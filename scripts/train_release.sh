@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped weights, in seven stages; every step resumes after a kill (re-run the
+# The recipe of the shipped weights, in eleven stages; every step resumes after a kill (re-run the
 # script: the builds skip finished shards, the trainers continue from last.pt).
 #
 #   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
@@ -45,17 +45,18 @@
 #      networks to RUNS/sides/export_skin (SIDES_RUNS=DIR names stage 8's runs folder). Run once: no gain
 #      on validation, so stage 8's export (the kept SkinNet) ships (docs/releases/sides.md).
 #
-#  10. facing: a wider FacingNet (profile paper: width 16, hidden 256, at batch 16) trained from scratch on
-#      configs/data/cpu_all.yaml (stage 8's fine-tuned width-8 network underfits: its training loss stayed
-#      at 1 - cos = 0.18), exported with stage 8's other networks to RUNS/facing/export; it ships only where
-#      the validation split says it beats stage 8's FacingNet (docs/releases/). Run within one session: its
-#      checkpoint with the optimiser state is over training/'s 10 MB, so it is not saved there.
+#  10. facing: a wider FacingNet (profile paper: width 16, hidden 256, at batch 16) trained from scratch for
+#      30 epochs on configs/data/cpu_all.yaml, exported with stage 8's other networks to RUNS/facing/export.
+#      Run within one session: its checkpoint with the optimiser state is over training/'s 10 MB.
+#  11. jitter: JointNet fine-tuned 2 epochs from stage 8's with the training turn's facing jittered 30 degrees
+#      (not 15), RotNet fine-tuned on its predictions read with stage 10's FacingNet, exported with that
+#      FacingNet and the kept SkinNet to RUNS/jitter/export: the shipped weights (docs/releases/jitter.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
-#                sides_skin and facing only when named); BASE_WEIGHTS=DIR with
+#                sides_skin, facing and jitter only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -70,15 +71,17 @@ STAGES=${STAGES:-base finetune refine weld cross elbow descent}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
-# predictions RUN SPLIT: RUN/jointnet/tuned.pt's joints on SPLIT of $DATA read with RUN/facingnet/best.pt's
+# predictions RUN SPLIT [FACINGNET]: RUN/jointnet/tuned.pt's joints on SPLIT of $DATA read with RUN/facingnet/best.pt's
+# (or FACINGNET's)
 # facing, in two halves side by side (one thread each), then assembled into RUN/pred_SPLIT.npz
 predictions() {
+  local fn=${3:-$1/facingnet/best.pt}
   for part in 0/2 1/2; do
-    python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$1/facingnet/best.pt" \
+    python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$fn" \
       --data "$DATA" --split "$2" --part "$part" --out "$1/pred_$2.npz" --threads 1 &
   done
   wait
-  python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$1/facingnet/best.pt" \
+  python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$fn" \
     --data "$DATA" --split "$2" --out "$1/pred_$2.npz"
 }
 # rotnet_on_predictions RUN FACINGNET ROTNET_INIT: JointNet's own errors on the training split of
@@ -346,16 +349,23 @@ fi
 if [[ " $STAGES " == *" jitter "* ]]; then
   # 11. JointNet fine-tuned from stage sides' with the facing that picks each training grid's quarter turn
   #     jittered twice as much (30 degrees std, not 15), so that a FacingNet error past 45 degrees (a quarter
-  #     turn off) is seen in training; exported with stage sides' RotNet and SkinNet and FACING_CK's FacingNet
+  #     turn off) is seen in training; its predictions on the training split read with stage facing's
+  #     FacingNet, RotNet fine-tuned from stage sides' on them, exported with that FacingNet and the kept SkinNet
   R8=${SIDES_RUNS:-$RUNS/sides}
   R11="$RUNS/jitter"
   DATA="$ROOT/cpu_all"
+  FN=${FACING_CK:-$RUNS/facing/facingnet/best.pt}
   python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
   python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R11/jointnet") profile=cpu_sides \
     data.root="$DATA" out_dir="$R11/jointnet" threads="$THREADS" train.init_from="$R8/jointnet/tuned.pt" \
     augment.facing_noise_deg=30.0 train.lr=3.0e-4 train.epochs=2 train.val_every_steps=500 \
     train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
-  python scripts/export_weights.py --jointnet "$R11/jointnet/last.pt" --rotnet "$R8/rotnet/best.pt" \
-    --skinnet "$R8/init/skinnet.pt" --facingnet "${FACING_CK:-$R8/facingnet/best.pt}" --rotnet-views 4 \
-    --out "$R11/export"
+  # the last step, not the trainer's best: its validation reads the true facing, which the jitter is not for
+  [ -f "$R11/jointnet/tuned.pt" ] || cp "$R11/jointnet/last.pt" "$R11/jointnet/tuned.pt"
+  predictions "$R11" train "$FN"
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R11/rotnet") \
+    data.root="$DATA" out_dir="$R11/rotnet" threads="$THREADS" train.epochs=60 \
+    train.init_from="$R8/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R11/pred_train.npz"
+  python scripts/export_weights.py --jointnet "$R11/jointnet/tuned.pt" --rotnet "$R11/rotnet/best.pt" \
+    --skinnet "$R8/init/skinnet.pt" --facingnet "$FN" --rotnet-views 4 --out "$R11/export"
 fi
