@@ -71,9 +71,9 @@ STAGES=${STAGES:-base finetune refine weld cross elbow descent}
 LIMIT_ARG=()
 [ -n "${LIMIT:-}" ] && LIMIT_ARG=(--limit "$LIMIT")
 resume() { [ -f "$1/last.pt" ] && echo --resume || true; }
-# predictions RUN SPLIT [FACINGNET]: RUN/jointnet/tuned.pt's joints on SPLIT of $DATA read with RUN/facingnet/best.pt's
-# (or FACINGNET's)
-# facing, in two halves side by side (one thread each), then assembled into RUN/pred_SPLIT.npz
+# predictions RUN SPLIT [FACINGNET]: RUN/jointnet/tuned.pt's joints on SPLIT of $DATA read with the facing of
+# FACINGNET (default RUN/facingnet/best.pt), in two halves side by side (one thread each), then assembled
+# into RUN/pred_SPLIT.npz
 predictions() {
   local fn=${3:-$1/facingnet/best.pt}
   for part in 0/2 1/2; do
