@@ -348,10 +348,7 @@ class Pipeline:
         rig unless a repair or a candidate scored higher) and the record of what was tried."""
         from autorig.selfcheck.stage import Attempt, SelfCheckStage
 
-        readout = joints.readout
-        stage = SelfCheckStage(self, prep, sdf, self.selfcheck_rules,
-                               None if readout is None else readout.peaks(),
-                               2.0 * float(sdf.sdf.spec.voxel_size) if readout is None else readout.heatmap_voxel)
+        stage = SelfCheckStage.for_joints(self, prep, sdf, self.selfcheck_rules, joints)
         return stage.run(Attempt("first", joints, rots, skel, weights, unposed))
 
     def finish(self, prep: PreparedMesh, joints: Joints, rots: Rotations, skel: BindSkeleton, unposed: Unposed,

@@ -17,6 +17,9 @@ augment:
   enabled: true
   flip_prob: 0.5        # mirror of the grid along x (the target's x is mirrored with it)
   yaw90: true           # random quarter turns about the grid's vertical axis (exact)
+  shape_prob: 0.0       # share of grids whose shape is varied (autorig.train.datasets.shape_jitter):
+  scale_std: 0.1        #   each axis stretched by exp(N(0, scale_std)),
+  offset_voxels: 1.0    #   the surface moved in or out by up to this many voxels
 model:
   resolution: 64        # input grid; shards at another resolution are resampled
   width: 8

@@ -17,6 +17,9 @@ augment:
   flip_prob: 0.5        # left/right mirror of the grid along x, joint labels swapped
   yaw90: true           # random quarter turns about the grid's vertical axis (exact voxel permutation)
   facing_noise_deg: 0.0 # decode.canonical: the facing that picks a sample's quarter turn is jittered by this (std)
+  shape_prob: 0.0       # share of grids whose shape is varied (autorig.train.datasets.shape_jitter):
+  scale_std: 0.1        #   each axis stretched by exp(N(0, scale_std)),
+  offset_voxels: 1.0    #   the surface moved in or out by up to this many voxels
 model:
   resolution: 64        # input grid; shards at another resolution are resampled (cell-centred trilinear)
   channels: 16

@@ -330,10 +330,7 @@ def rig_rows(args, rules) -> list[dict]:
         """The pipeline, its self-check trying every candidate and keeping them all."""
 
         def check(self, prep, sdf, joints, rots, skel, weights, unposed):
-            r = joints.readout
-            stage = SelfCheckStage(self, prep, sdf, self.selfcheck_rules, None if r is None else r.peaks(),
-                                   2.0 * float(sdf.sdf.spec.voxel_size) if r is None else r.heatmap_voxel,
-                                   try_all=True)
+            stage = SelfCheckStage.for_joints(self, prep, sdf, self.selfcheck_rules, joints, try_all=True)
             out = stage.run(Attempt("first", joints, rots, skel, weights, unposed))
             self.tried = stage.tried
             return out

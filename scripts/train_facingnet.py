@@ -87,7 +87,9 @@ def main(argv=None) -> int:
     R, clip = int(mc["resolution"]), float(mc.get("clip_voxels", 8.0))
     train_ds = JointNetDataset(list_shards(dc["root"], dc["train_split"])[: dc.get("max_shards")], resolution=R,
                                clip_voxels=clip, seed=cfg["seed"], augment=ac["enabled"], flip_prob=ac["flip_prob"],
-                               yaw90=ac["yaw90"], max_poses=dc.get("max_poses"))
+                               yaw90=ac["yaw90"], max_poses=dc.get("max_poses"),
+                               shape_prob=float(ac.get("shape_prob", 0.0)), scale_std=float(ac.get("scale_std", 0.1)),
+                               offset_voxels=float(ac.get("offset_voxels", 1.0)))
     val_ds = JointNetDataset(list_shards(dc["root"], dc["val_split"])[: dc.get("max_shards")], resolution=R,
                              clip_voxels=clip, augment=False, max_poses=dc.get("max_poses"))
     # validation spread over the kinds: the first N items would all be anny_* shards

@@ -113,7 +113,9 @@ def main(argv=None) -> int:
         raise InputError("decode.canonical trains labelled channels: set loss.symmetric_pairs=false")
     kw["canonical"] = canonical
     train_ds = JointNetDataset(train_shards, augment=ac["enabled"], flip_prob=ac["flip_prob"], yaw90=ac["yaw90"],
-                               facing_noise_deg=float(ac.get("facing_noise_deg", 0.0)), **kw)
+                               facing_noise_deg=float(ac.get("facing_noise_deg", 0.0)),
+                               shape_prob=float(ac.get("shape_prob", 0.0)), scale_std=float(ac.get("scale_std", 0.1)),
+                               offset_voxels=float(ac.get("offset_voxels", 1.0)), **kw)
     val_ds = JointNetDataset(val_shards, augment=False, **kw)
     bs = int(tc["batch_size"])
     train_loader, train_sampler = common.make_loader(train_ds, bs, rt, shuffle=True, seed=cfg["seed"],

@@ -345,3 +345,58 @@ def test_builder_without_augmentation_is_unchanged(tmp_path):
     a = build_dataset(load_config(None, base), tmp_path / "a", workers=1, progress=False)
     b = build_dataset(load_config(None, base + ["augment={prob: 0.0}"]), tmp_path / "b", workers=1, progress=False)
     assert a["total"]["characters"] == 2 and a["content_hash"] == b["content_hash"]
+
+
+# --------------------------------------------------------------------------- JointNet / FacingNet grid shapes
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def _ball_sdf(R: int, centre, radius: float) -> np.ndarray:
+    i = np.indices((R, R, R), dtype=np.float64).transpose(1, 2, 3, 0)
+    return (np.linalg.norm(i - np.asarray(centre), axis=-1) - radius).astype(np.float32)
+
+
+@settings(max_examples=15, deadline=None)
+@given(s=st.floats(0.8, 1.25), off=st.floats(-1.5, 1.5),
+       cx=st.floats(-4, 4), cy=st.floats(-4, 4), cz=st.floats(-4, 4))
+def test_shape_jitter_equal_scales_is_an_exact_distance_field(s, off, cx, cy, cz):
+    """Equal scales about the centre and an offset: a ball of radius r at p becomes the ball of
+    radius s r + off at c + s (p - c), its centre carried as a joint."""
+    from autorig.train.datasets import shape_jitter
+
+    R = 48   # large enough that no voxel near the surface reads from beyond the grid's edge
+    c = (R - 1) / 2.0
+    p = np.array([c + cx, c + cy, c + cz])
+    sdf = _ball_sdf(R, p, 9.0)
+    out, j = shape_jitter(sdf, p[None], [s, s, s], off)
+    q = c + (p - c) * s
+    np.testing.assert_allclose(j[0], q, atol=1e-9)
+    want = _ball_sdf(R, q, 9.0 * s + off)
+    near = np.abs(want) < 4.0   # near the surface; trilinear reads of a curved field err by < 0.1 voxel
+    assert np.abs(out - want)[near].max() < 0.1
+
+
+def test_shape_jitter_stretches_each_axis_by_its_own_factor():
+    """Per-axis scales: the body's extent along each axis scales by that axis' factor, and a joint
+    inside stays inside (the joints move with the shape)."""
+    from autorig.train.datasets import shape_jitter
+
+    R = 48
+    c = (R - 1) / 2.0
+    i = np.indices((R, R, R), dtype=np.float64).transpose(1, 2, 3, 0)
+    half = np.array([6.0, 14.0, 4.0])            # a box: thin in z, tall in y
+    q = np.abs(i - c) - half
+    sdf = (np.linalg.norm(np.maximum(q, 0), axis=-1) + np.minimum(q.max(-1), 0)).astype(np.float32)
+    scales = np.array([1.2, 0.85, 1.1])
+    joints = np.array([[c + 5.0, c - 13.0, c + 3.5]])   # near a corner, inside
+    out, j = shape_jitter(sdf, joints, scales, 0.0)
+    inside = out < 0
+    for ax in range(3):
+        other = tuple(a for a in range(3) if a != ax)
+        idx = np.nonzero(inside.any(axis=other))[0]
+        extent = idx.max() - idx.min() + 1
+        assert abs(extent - 2 * half[ax] * scales[ax]) <= 2.0
+    k = np.round(j[0]).astype(int)
+    assert out[tuple(k)] < 0

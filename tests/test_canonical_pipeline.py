@@ -125,3 +125,58 @@ def test_a_given_joint_on_the_other_sides_chain_exchanges_that_limb_pair():
     given[JOINT_INDEX["LeftLeg"]] = auto[JOINT_INDEX["LeftLeg"]] + 0.01
     out = labelled_with_given(auto, given)
     np.testing.assert_array_equal(out[JOINT_INDEX["RightLeg"]], auto[JOINT_INDEX["RightLeg"]])
+
+
+def test_the_canonical_readout_gives_its_two_views_and_the_half_turn(canonical_weights):
+    """The self-check's view of a labelled-sides network: its plain and mirrored views, whose mean
+    is what the joints were decoded from, each view's peaks for the per-joint agreement, and the
+    reading at the opposite facing as a second-try candidate."""
+    from autorig.models.joint_decode import decode_joints
+    from autorig.models.jointnet import read_logits, sdf_to_input
+    from autorig.models.loader import Models
+    from autorig.pipeline import Pipeline
+
+    c = humanoid("walk", n=3000, yaw=30.0)
+    pipe = Pipeline(weights=canonical_weights)
+    prep = pipe.load((c.verts, c.faces), up_axis="Y")
+    sdf = pipe.voxelise(prep)
+    assert isinstance(pipe.models, Models)
+    pos, conf, r = pipe.models.predict_joints(sdf.sdf, views=True)
+    assert r is not None and len(r.views()) == 2
+    args = (r.vals, r.origin, np.array([r.voxel_size]), r.resolution, r.decode_cfg)
+    mean = 0.5 * (r.views()[0] + r.views()[1])
+    np.testing.assert_allclose(decode_joints(mean, *args, facing=r.facing)[0], pos, atol=1e-9)
+    assert r.peaks().shape == (2, 22, 3)
+    alts = dict(r.alternatives())
+    assert set(alts) == {"views_plain", "views_mirrored", "half_turn"}
+    np.testing.assert_allclose(alts["views_plain"], decode_joints(r.views()[0], *args, facing=r.facing)[0], atol=1e-9)
+    net = pipe.models.jointnet
+    x = sdf_to_input(r.vals, torch.tensor([r.voxel_size]), float(net.hparams.get("clip_voxels", 8.0)))[:, None]
+    back = read_logits(net, x, r.decode_cfg, -r.facing * torch.tensor([1.0, 0.0, 1.0]))
+    np.testing.assert_allclose(alts["half_turn"], decode_joints(back, *args, facing=r.facing)[0], atol=1e-9)
+    # the opposite facing is another reading, not the same one under another name
+    assert np.abs(alts["half_turn"] - pos).max() > 1e-3
+
+
+def test_the_self_check_of_a_canonical_rig_reads_both_views_and_the_facing(canonical_weights):
+    """Each joint's confidence is its peak probability times the share of the two views whose peak
+    (or its mirror partner's) is at the joint: 0, 1/2 or 1 of it; FacingNet's agreement is measured."""
+    from autorig.pipeline import Pipeline
+
+    c = humanoid("walk", n=3000, yaw=30.0)
+    pipe = Pipeline(weights=canonical_weights)
+    prep = pipe.load((c.verts, c.faces), up_axis="Y")
+    joints = pipe.joints(pipe.voxelise(prep))
+    res = pipe.run((c.verts, c.faces), up_axis="Y")
+    checks = res.selfcheck.first.checks
+    assert 0.0 <= checks.facing_agreement <= 1.0
+    from autorig.selfcheck.checks import view_agreement
+    from autorig.selfcheck.stage import VIEW_AGREE_VOXELS
+
+    r = joints.readout
+    share = view_agreement(r.peaks(), res.selfcheck.first.skel.posed_joints, VIEW_AGREE_VOXELS * r.heatmap_voxel)
+    assert set(np.round(share, 6)) <= {0.0, 0.5, 1.0}
+    np.testing.assert_allclose(checks.confidence, joints.confidence * share, atol=1e-9)
+    # a random FacingNet and tiny JointNet: some joints' two views disagree, so the product is not the peak
+    assert share.min() < 1.0
+    assert "facing_agreement" in res.selfcheck.to_dict()["checks"]

@@ -205,6 +205,42 @@ def test_repair_leaves_a_correct_rig_alone(seed):
     assert n == 0 and np.abs(w - char.weights).max() <= 1e-6
 
 
+def test_grow_rings_widens_along_mesh_edges_within_a_shell():
+    from autorig.selfcheck.repair import grow_rings
+
+    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 4], [4, 5], [6, 7]])   # a path and a separate shell
+    m = np.zeros(8, dtype=bool)
+    m[2] = True
+    assert np.flatnonzero(grow_rings(m, edges, 0)).tolist() == [2]
+    assert np.flatnonzero(grow_rings(m, edges, 1)).tolist() == [1, 2, 3]
+    assert np.flatnonzero(grow_rings(m, edges, 2)).tolist() == [0, 1, 2, 3, 4]
+    assert np.flatnonzero(grow_rings(m, edges, 9)).tolist() == [0, 1, 2, 3, 4, 5]
+
+
+def test_a_grown_repair_re_solves_more_vertices_and_keeps_the_rest():
+    """grow widens the re-solved set around the flung vertices; vertices outside it keep their
+    weights exactly."""
+    from autorig.geometry.kinematics import inverse_lbs, lbs_matrices
+    from autorig.geometry.mesh_ops import mesh_edges
+    from autorig.selfcheck.repair import grow_rings
+
+    char, rest = lbs_posed(ARMS_DOWN)
+    bad = ArmOnTorso(char).bad_weights
+    un = np.asarray(inverse_lbs(char.verts, bad, lbs_matrices(char.global_rot, char.joints, char.bind_joints)))
+    e = mesh_edges(char.faces)
+    w0, n0 = repair_weights(char.verts, un, e, bad, faces=char.faces, joints=char.joints)
+    w2, n2 = repair_weights(char.verts, un, e, bad, faces=char.faces, joints=char.joints, grow=2)
+    from autorig.selfcheck.repair import facing_own_bone, vertex_normals
+
+    flung = flung_vertices(char.verts, un, e,
+                           facing=facing_own_bone(char.verts, vertex_normals(char.verts, char.faces), bad, char.joints))
+    region = grow_rings(flung, e, 2)
+    assert n0 == flung.sum() > 0 and n2 == region.sum() > n0
+    changed = np.abs(w2 - bad).max(1) > 0
+    assert not changed[~region].any()
+    assert changed[region & ~flung].any()     # the ring around the flung vertices is re-solved too
+
+
 def test_arms_against_the_torso_are_repaired():
     char, rest = lbs_posed(ARMS_DOWN)
     models = ArmOnTorso(char)

@@ -559,19 +559,20 @@ def canonical_turns_for(joints: np.ndarray, rng: np.random.Generator | None = No
     return int(facing_quarter_turns(f))
 
 
-def canonical_logits(model: "JointNet", x: torch.Tensor, turns, mirror: bool = True) -> torch.Tensor:
-    """Last-stack logits of a labelled-sides JointNet (``decode.canonical``), in the input's frame.
+def canonical_views(model: "JointNet", x: torch.Tensor, turns, mirror: bool = True) -> list[torch.Tensor]:
+    """Last-stack logits of a labelled-sides JointNet (``decode.canonical``) view by view, each in
+    the input's frame with its channels named as the input's sides.
 
     Each grid is turned by its ``turns`` (:func:`facing_quarter_turns` of its facing), read, and the
     heatmaps turned back. With ``mirror`` the mirrored view (x flipped, which keeps the facing's
-    quarter, left and right channels swapped back) is averaged in: the one symmetry the network was
-    trained under that leaves the facing where it is.
+    quarter, left and right channels swapped back) is the second view: the one symmetry the network
+    was trained under that leaves the facing where it is.
 
     Args:
         x: (B, 1, R, R, R) network input.
         turns: (B,) quarter turns.
     Returns:
-        (B, 22, R/2, R/2, R/2).
+        one or two (B, 22, R/2, R/2, R/2) tensors: the plain view, then the mirrored one.
     """
     turns = [int(t) for t in np.asarray(turns).reshape(-1)]
     flip = torch.as_tensor(FLIP_PERMUTATION, device=x.device)
@@ -580,15 +581,45 @@ def canonical_logits(model: "JointNet", x: torch.Tensor, turns, mirror: bool = T
     if mirror:
         views = torch.cat([views, torch.flip(views, dims=[-3])])
     out = model(views)[-1].float()
-    canon = out[:B]
-    if mirror:
-        canon = 0.5 * (canon + torch.flip(out[B:], dims=[-3])[:, flip])
-    return torch.cat([_turn(canon[b:b + 1], 4 - turns[b]) for b in range(B)])
+    canon = [out[:B]] + ([torch.flip(out[B:], dims=[-3])[:, flip]] if mirror else [])
+    return [torch.cat([_turn(c[b:b + 1], 4 - turns[b]) for b in range(B)]) for c in canon]
+
+
+def canonical_logits(model: "JointNet", x: torch.Tensor, turns, mirror: bool = True) -> torch.Tensor:
+    """The mean of :func:`canonical_views`: (B, 22, R/2, R/2, R/2)."""
+    v = canonical_views(model, x, turns, mirror=mirror)
+    return v[0] if len(v) == 1 else 0.5 * (v[0] + v[1])
 
 
 def peak_confidence(logits: torch.Tensor) -> torch.Tensor:
     """(B, J, r, r, r) logits -> (B,) the mean over joints of each heatmap's peak log-probability."""
     return F.logsigmoid(logits.float().flatten(2).max(-1).values).mean(-1)
+
+
+@torch.no_grad()
+def read_canonical(model: "JointNet", x: torch.Tensor, decode: dict, facing) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """A labelled-sides JointNet read in the quarter turn ``facing`` picks: (the logits the decoder
+    reads (B, 22, r, r, r), the views they average, :func:`canonical_views`).
+
+    Raises:
+        ValueError: no facing.
+    """
+    if facing is None:
+        raise ValueError("this JointNet reads the body turned to face +Z: it needs a facing (FacingNet)")
+    f = facing.detach().cpu().numpy() if isinstance(facing, torch.Tensor) else np.asarray(facing)
+    turns = facing_quarter_turns(f.reshape(-1, 3))
+    mirror = bool(decode.get("mirror_tta", True))
+    views = canonical_views(model, x, turns, mirror=mirror)
+    logits = views[0] if len(views) == 1 else 0.5 * (views[0] + views[1])
+    if decode.get("facing_check"):
+        # a facing wrong by a half turn shows the network a body from behind; read that view too and
+        # keep whichever the heatmaps are surer of (the mean of the joints' peak log-probability)
+        back_views = canonical_views(model, x, (turns + 2) % 4, mirror=mirror)
+        back = back_views[0] if len(back_views) == 1 else 0.5 * (back_views[0] + back_views[1])
+        better = peak_confidence(back) > peak_confidence(logits)
+        logits = torch.where(better[:, None, None, None, None], back, logits)
+        views = [torch.where(better[:, None, None, None, None], b, v) for b, v in zip(back_views, views)]
+    return logits, views
 
 
 @torch.no_grad()
@@ -604,19 +635,7 @@ def read_logits(model: "JointNet", x: torch.Tensor, decode: dict, facing=None) -
         ValueError: a canonical network without a facing.
     """
     if decode.get("canonical"):
-        if facing is None:
-            raise ValueError("this JointNet reads the body turned to face +Z: it needs a facing (FacingNet)")
-        f = facing.detach().cpu().numpy() if isinstance(facing, torch.Tensor) else np.asarray(facing)
-        turns = facing_quarter_turns(f.reshape(-1, 3))
-        mirror = bool(decode.get("mirror_tta", True))
-        logits = canonical_logits(model, x, turns, mirror=mirror)
-        if decode.get("facing_check"):
-            # a facing wrong by a half turn shows the network a body from behind; read that view too and
-            # keep whichever the heatmaps are surer of (the mean of the joints' peak log-probability)
-            back = canonical_logits(model, x, (turns + 2) % 4, mirror=mirror)
-            better = peak_confidence(back) > peak_confidence(logits)
-            logits = torch.where(better[:, None, None, None, None], back, logits)
-        return logits
+        return read_canonical(model, x, decode, facing)[0]
     if decode.get("tta"):
         return tta_logits(model, x)
     return model(x)[-1]

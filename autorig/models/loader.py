@@ -82,12 +82,13 @@ class Models:
 
         ``pool``: an executor that runs the mirrored half of the test-time views (same result).
         ``views``: also return a :class:`ViewReadout` (each test-time view's peaks, and decodes
-        of other views for the self-check's second try), or None when the network is not read
-        through the eight test-time views."""
-        pos, conf, (_, vals, origin, vs, R, dec, facing, halves) = self._joints_and_heatmaps(sdf, pool)
+        of other views for the self-check's second try: the eight grid symmetries of an unlabelled
+        network, the plain and mirrored views of a labelled-sides one), or None for a network read
+        in one plain pass."""
+        pos, conf, (_, vals, origin, vs, R, dec, facing, readout) = self._joints_and_heatmaps(sdf, pool)
         if not views:
             return pos, conf
-        return pos, conf, None if halves is None else ViewReadout(halves, vals, origin[None], vs, R, dec, facing)
+        return pos, conf, readout
 
     def predict_joints_given(self, sdf, given: np.ndarray, pool=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`predict_joints` with joints fixed by hand: ``given`` (22, 3) in the SDF's
@@ -103,12 +104,11 @@ class Models:
 
     def _joints_and_heatmaps(self, sdf, pool=None):
         """(joints (22, 3), confidence (22,), (logits, SDF tensor, origin, voxel size, R, decode config,
-        facing, the two halves of the test-time views' logits (:func:`~autorig.models.jointnet.tta_halves`)
-        or None))."""
+        facing, a :class:`ViewReadout` of the views the logits average, or None for a single plain pass))."""
         import torch
 
         from autorig.models.joint_decode import decode_joints
-        from autorig.models.jointnet import read_logits, sdf_to_input, tta_combine, tta_halves
+        from autorig.models.jointnet import read_canonical, read_logits, sdf_to_input, tta_combine, tta_halves
 
         hp = self.jointnet.hparams
         vs = float(sdf.spec.voxel_size)
@@ -118,7 +118,7 @@ class Models:
         vals = torch.as_tensor(np.asarray(sdf.values, dtype=np.float32), device=self.device)[None]
         x = sdf_to_input(vals, torch.tensor([vs]), float(hp.get("clip_voxels", 8.0)))[:, None]
         dec = getattr(self.jointnet, "decode", None) or {}   # how this network's heatmaps are read
-        facing = halves = None
+        facing = halves = views = None
         with torch.inference_mode():
             if dec.get("canonical"):
                 # labelled sides: read in the quarter turn that faces the body +Z (FacingNet's facing)
@@ -126,7 +126,7 @@ class Models:
                 if facing is None:
                     raise InputError("this JointNet reads the body turned to face +Z and needs facingnet.pt "
                                      "beside jointnet.pt")
-                logits = read_logits(self.jointnet, x, dec, facing)
+                logits, views = read_canonical(self.jointnet, x, dec, facing)
             elif dec.get("tta"):
                 halves = tta_halves(self.jointnet, x, pool)
                 logits = tta_combine(*halves)
@@ -137,7 +137,12 @@ class Models:
                 facing = self.predict_facing(vals, vs)
         origin = np.asarray(sdf.spec.origin, dtype=np.float64)
         pos = decode_joints(logits, vals, origin[None], np.array([vs]), R, dec, facing=facing)[0]
-        return pos, conf.cpu().numpy(), (logits, vals, origin, vs, R, dec, facing, halves)
+        readout = None
+        if views is not None:
+            readout = ViewReadout.of_canonical(self.jointnet, x, views, vals, origin[None], vs, R, dec, facing)
+        elif halves is not None:
+            readout = ViewReadout.of_tta(halves, vals, origin[None], vs, R, dec, facing)
+        return pos, conf.cpu().numpy(), (logits, vals, origin, vs, R, dec, facing, readout)
 
     def predict_facing(self, vals, vs: float):
         """(1, R, R, R) SDF tensor -> (1, 3) FacingNet forward direction, or None without a FacingNet."""
@@ -180,47 +185,85 @@ class Models:
 class ViewReadout:
     """What JointNet's test-time views say one by one, for the self-check.
 
-    Built from the two halves of the views' logits (:func:`autorig.models.jointnet.tta_halves`) and
-    what the decoder needs; :meth:`peaks` is cheap (one argmax per view and heatmap), :meth:`alternatives`
-    runs the decoder twice and is called only by the second try.
+    ``views``: a callable giving the views' logits, each (1, 22, r, r, r) in the input's frame with
+    the input's side names (computed when first asked: a rig whose self-check never asks costs
+    nothing); ``groups``: second-try candidate name -> the views whose mean it decodes;
+    ``extra``: a callable giving more ``(name, logits)`` candidates (other readings of the network),
+    or None. :meth:`peaks` is cheap (one argmax per view and heatmap); :meth:`alternatives` runs the
+    decoder once per candidate and is called only by the second try.
     """
 
-    def __init__(self, halves, vals, origin, voxel_size: float, resolution: int, decode_cfg: dict, facing):
-        self.halves, self.vals, self.origin = halves, vals, origin
+    def __init__(self, views, groups: dict, vals, origin, voxel_size: float, resolution: int, decode_cfg: dict,
+                 facing, extra=None):
+        self._views_fn, self._views = views, None
+        self.groups, self.extra = dict(groups), extra
+        self.vals, self.origin = vals, origin
         self.voxel_size, self.resolution, self.decode_cfg, self.facing = float(voxel_size), int(resolution), \
             decode_cfg, facing
+
+    @classmethod
+    def of_tta(cls, halves, vals, origin, voxel_size, resolution, decode_cfg, facing) -> "ViewReadout":
+        """The eight grid symmetries of an unlabelled network, from :func:`~autorig.models.jointnet.tta_halves`:
+        candidates ``views_plain`` (the four quarter turns) and ``views_mirrored``."""
+        from autorig.models.jointnet import tta_aligned_views
+
+        return cls(lambda: tta_aligned_views(*halves), {"views_plain": range(4), "views_mirrored": range(4, 8)},
+                   vals, origin, voxel_size, resolution, decode_cfg, facing)
+
+    @classmethod
+    def of_canonical(cls, model, x, views, vals, origin, voxel_size, resolution, decode_cfg, facing) -> "ViewReadout":
+        """A labelled-sides network read in FacingNet's quarter turn (:func:`~autorig.models.jointnet.read_canonical`):
+        its plain and mirrored views (candidates ``views_plain``, ``views_mirrored``), and the reading
+        at the opposite facing (``half_turn``: FacingNet wrong by a half turn names every side the
+        wrong way round)."""
+        import torch
+
+        from autorig.models.jointnet import read_canonical
+
+        def half_turn():
+            f = torch.as_tensor(facing).reshape(-1, 3) * torch.tensor([-1.0, 1.0, -1.0], dtype=torch.as_tensor(facing).dtype)
+            with torch.inference_mode():
+                return [("half_turn", read_canonical(model, x, {**decode_cfg, "facing_check": False}, f)[0])]
+
+        groups = {"views_plain": [0], "views_mirrored": [1]} if len(views) == 2 else {}
+        return cls(lambda: views, groups, vals, origin, voxel_size, resolution, decode_cfg, facing, extra=half_turn)
 
     @property
     def heatmap_voxel(self) -> float:
         """Heatmap voxel size, network units (two input voxels)."""
         return 2.0 * self.voxel_size
 
+    def views(self) -> list:
+        if self._views is None:
+            self._views = list(self._views_fn())
+        return self._views
+
     def peaks(self) -> np.ndarray:
-        """(8, 22, 3) each view's own per-heatmap peak (occupied voxels only), network frame."""
+        """(K, 22, 3) each view's own per-heatmap peak (occupied voxels only), network frame."""
         import torch
 
-        from autorig.models.jointnet import decode_heatmaps, heatmap_to_world, occupancy_mask, tta_aligned_views
+        from autorig.models.jointnet import decode_heatmaps, heatmap_to_world, occupancy_mask
 
         vs = np.array([self.voxel_size])
         with torch.inference_mode():
             mask = occupancy_mask(self.vals, torch.as_tensor(vs, dtype=self.vals.dtype),
                                   float(self.decode_cfg.get("margin_voxels", 1.0)))
-            idx = [decode_heatmaps(v, mask).cpu().numpy() for v in tta_aligned_views(*self.halves)]
+            idx = [decode_heatmaps(v, mask).cpu().numpy() for v in self.views()]
         return np.concatenate([heatmap_to_world(i, self.origin, vs, self.resolution) for i in idx])
 
     def alternatives(self) -> list[tuple[str, np.ndarray]]:
-        """The joints (22, 3) decoded from each half of the views alone: ``("views_plain", ...)``
-        (the four quarter turns) and ``("views_mirrored", ...)``."""
+        """The joints (22, 3) of each candidate: its views' mean (:attr:`groups`), then :attr:`extra`'s."""
         import torch
 
         from autorig.models.joint_decode import decode_joints
-        from autorig.models.jointnet import tta_aligned_views
 
         with torch.inference_mode():
-            v = tta_aligned_views(*self.halves)
-            means = {"views_plain": sum(v[:4]) / 4.0, "views_mirrored": sum(v[4:]) / 4.0}
+            v = self.views()
+            logits = [(name, sum(v[i] for i in idx) / len(idx)) for name, idx in self.groups.items()]
+            if self.extra is not None:
+                logits += list(self.extra())
         return [(name, decode_joints(lg, self.vals, self.origin, np.array([self.voxel_size]), self.resolution,
-                                     self.decode_cfg, facing=self.facing)[0]) for name, lg in means.items()]
+                                     self.decode_cfg, facing=self.facing)[0]) for name, lg in logits]
 
 
 def _default_weights():

@@ -57,6 +57,7 @@ class RigChecks:
     skin_outliers: float = float("nan")
     min_confidence: float = float("nan")
     mean_confidence: float = float("nan")
+    facing_agreement: float = float("nan")
     confidence: list = field(default_factory=list)
 
     def values(self) -> dict[str, float]:
@@ -293,11 +294,30 @@ def view_agreement(view_joints: np.ndarray, joints: np.ndarray, radius: float) -
     return (own | partner).mean(0)
 
 
+def facing_agreement(facing: np.ndarray, posed_joints: np.ndarray) -> float:
+    """How much FacingNet's test-time views agree on the facing: the length of the mean of their
+    unit forward vectors (:func:`autorig.models.facingnet.predict_facing`), in the plane across the
+    torso (Hips to Neck of ``posed_joints``), where only the facing matters. 1: every view the
+    same; near 0: views pointing every way, so the sides it names are a guess.
+
+    Args:
+        facing: (3,) the views' mean; posed_joints: (22, 3).
+    """
+    f = np.asarray(facing, dtype=np.float64).reshape(3)
+    j = np.asarray(posed_joints, dtype=np.float64)
+    up = j[JOINT_INDEX["Neck"]] - j[JOINT_INDEX["Hips"]]
+    n = np.linalg.norm(up)
+    if n > 1e-12:
+        up = up / n
+        f = f - np.dot(f, up) * up
+    return float(np.linalg.norm(f))
+
+
 def compute_checks(rest_verts: np.ndarray, unposed_verts: np.ndarray, faces: np.ndarray, edges: np.ndarray,
                    weights: np.ndarray, posed_joints: np.ndarray, bind_joints: np.ndarray,
                    sdf_at_joints: np.ndarray, outside_tolerance: float, peak: np.ndarray | None = None,
                    view_joints: np.ndarray | None = None, view_radius: float = 0.0,
-                   pairs: np.ndarray | None = None) -> RigChecks:
+                   pairs: np.ndarray | None = None, facing: np.ndarray | None = None) -> RigChecks:
     """Every check of one rig.
 
     Args:
@@ -308,6 +328,7 @@ def compute_checks(rest_verts: np.ndarray, unposed_verts: np.ndarray, faces: np.
         peak: (22,) heatmap peak probability, or None; view_joints: (K, 22, 3) per-view peaks,
             or None (then the confidence is the peak alone); view_radius: see :func:`view_agreement`.
         pairs: :func:`adjacent_face_pairs` of ``faces`` when already known (they depend on the mesh alone).
+        facing: (3,) FacingNet's test-time mean facing (:func:`facing_agreement`), or None.
     """
     from autorig.baselines.template_fit import TEMPLATE_T_POSE
 
@@ -332,5 +353,6 @@ def compute_checks(rest_verts: np.ndarray, unposed_verts: np.ndarray, faces: np.
         skin_outliers=skin_outlier_share(weights, edges),
         min_confidence=float(conf.min()),
         mean_confidence=float(conf.mean()),
+        facing_agreement=float("nan") if facing is None else facing_agreement(facing, posed_joints),
         confidence=[float(c) for c in conf],
     )

@@ -17,7 +17,10 @@ positions are not what is wrong; their weights are. So the repair changes weight
 3. the flung vertices' weights are re-solved from their neighbours along mesh edges: the
    harmonic interpolation (graph Laplacian, Dirichlet at the vertices kept) of the kept
    vertices' weights, which never crosses from one shell into another;
-4. the top-3 filter again, and the caller unposes again.
+4. the top-3 filter again, and the caller unposes again. Where a round leaves faces torn, the
+   next widens the re-solved set by ``grow`` rings of mesh edges: the weights then change from
+   one bone's to the other's over more edges, so each edge is stretched less (a short
+   transition between two bones turned far apart stretches its few edges by the whole turn).
 
 A rig with no edge past ``cut_ratio`` and none past ``stretch_ratio`` flags nothing, so a
 correct rig's weights come back exactly as they went in.
@@ -162,16 +165,27 @@ def harmonic_weights(weights: np.ndarray, edges: np.ndarray, unknown: np.ndarray
     return out
 
 
+def grow_rings(mask: np.ndarray, edges: np.ndarray, rings: int) -> np.ndarray:
+    """(V,) bool: ``mask`` widened by ``rings`` rings of neighbours along ``edges`` (E, 2)."""
+    out = np.asarray(mask, dtype=bool).copy()
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    for _ in range(int(rings)):
+        hit = out[e[:, 0]] | out[e[:, 1]]
+        out[e[hit].reshape(-1)] = True
+    return out
+
+
 def repair_weights(rest_verts: np.ndarray, unposed_verts: np.ndarray, edges: np.ndarray,
                    weights: np.ndarray, cut_ratio: float = CUT_RATIO,
                    stretch_ratio: float = STRETCH_RATIO, faces: np.ndarray | None = None,
-                   joints: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+                   joints: np.ndarray | None = None, grow: int = 0) -> tuple[np.ndarray, int]:
     """Steps 1-4 of the module docstring on one unposed mesh.
 
     Args:
         rest_verts, unposed_verts: (V, 3); edges: (E, 2); weights: (V, 22) the weights the
             mesh was unposed with; faces (F, 3) and joints (22, 3, posed): for the facing test
-            of step 2 (left out when either is None).
+            of step 2 (left out when either is None); grow: rings of neighbours added to the
+            flung vertices (:func:`grow_rings`; 0: the flung vertices alone).
     Returns:
         ``(weights (V, 22), number of vertices re-solved)``; the weights are the input's,
         bit for bit, when nothing was flung.
@@ -184,6 +198,8 @@ def repair_weights(rest_verts: np.ndarray, unposed_verts: np.ndarray, edges: np.
     flung = flung_vertices(rest_verts, unposed_verts, edges, cut_ratio, stretch_ratio, facing)
     if not flung.any():
         return np.asarray(weights, dtype=np.float64), 0
+    if grow > 0:
+        flung = grow_rings(flung, edges, grow)
     new = harmonic_weights(weights, edges, flung)
     new[flung] = np.asarray(filter_weights(new[flung]))
     return new, int(flung.sum())

@@ -39,8 +39,14 @@ from autorig.skeleton import JOINT_NAMES, NUM_JOINTS
 REPAIR_MIN_SHARE = 0.005
 #: at most this many repair rounds per rig (each re-solves what the previous one left torn)
 REPAIR_ROUNDS = 3
+#: rings of neighbours the k-th repair round (from 0) adds to the flung vertices: REPAIR_GROW * k
+#: (:func:`autorig.selfcheck.repair.repair_weights`). A first round re-solves the flung vertices
+#: alone; chosen on validation: poses left with > 0.5% of faces stretched 8 -> 2 of 76 for 1 ring
+#: a round, 2 for 2 rings (docs/selfcheck.md)
+REPAIR_GROW = 1
 #: every candidate the second try knows (:meth:`SelfCheckStage.candidate`), cheapest first
-ALL_CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "template_fit")
+ALL_CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "half_turn",
+                  "template_fit")
 #: the pipeline's default: all but the template fit, which costs ten times the others (a 96^3 SDF
 #: and a medial-axis fit: 13-14 s against 0.5-1.5 s for one candidate on the loaded 2-core machine)
 CANDIDATES = ALL_CANDIDATES[:-1]
@@ -131,15 +137,29 @@ class SelfCheckStage:
     """Steps 1-3 of the module docstring for one mesh (``pipe``: the :class:`Pipeline`)."""
 
     def __init__(self, pipe, prep, sdf, rules, view_peaks: np.ndarray | None, heatmap_voxel: float,
-                 try_all: bool = False):
+                 try_all: bool = False, facing: np.ndarray | None = None):
         self.pipe, self.prep, self.sdf, self.rules = pipe, prep, sdf, rules
         #: calibration: try every candidate, even after a good one, and keep them all in ``self.tried``
         self.try_all, self.tried = bool(try_all), []
         self.topo = CheckTopology.of(prep)
         self.view_peaks, self.view_radius = view_peaks, VIEW_AGREE_VOXELS * heatmap_voxel
+        self.facing = None if facing is None else np.asarray(facing, dtype=np.float64).reshape(3)
         from autorig.stages import OUTSIDE_TOLERANCE
 
         self.outside_tol = OUTSIDE_TOLERANCE + float(sdf.sdf.spec.voxel_size)
+
+    @classmethod
+    def for_joints(cls, pipe, prep, sdf, rules, joints, try_all: bool = False) -> "SelfCheckStage":
+        """The stage for a rig whose joints are ``joints`` (:class:`autorig.stages.Joints`): the
+        test-time views' peaks and FacingNet's facing from its readout, where it has one."""
+        r = getattr(joints, "readout", None)
+        if r is None:
+            return cls(pipe, prep, sdf, rules, None, 2.0 * float(sdf.sdf.spec.voxel_size), try_all=try_all)
+        facing = None
+        if r.facing is not None:
+            f = r.facing
+            facing = np.asarray(f.detach().cpu().numpy() if hasattr(f, "detach") else f, dtype=np.float64).reshape(3)
+        return cls(pipe, prep, sdf, rules, r.peaks(), r.heatmap_voxel, try_all=try_all, facing=facing)
 
     # ------------------------------------------------------------------ one attempt
     def measure(self, att: Attempt, unposed=None) -> RigChecks:
@@ -149,7 +169,7 @@ class SelfCheckStage:
             t.rest, np.asarray(u.verts)[t.rep], t.faces, t.edges, np.asarray(u.weights)[t.rep],
             att.skel.posed_joints, u.bind_joints, self.sdf.sdf.sample(att.skel.posed_joints), self.outside_tol,
             peak=getattr(att.joints, "confidence", None), view_joints=self.view_peaks,
-            view_radius=self.view_radius, pairs=t.pairs)
+            view_radius=self.view_radius, pairs=t.pairs, facing=self.facing)
 
     def judge(self, att: Attempt) -> Attempt:
         """Check and judge ``att``, repair it where torn and judge it again; returns a copy of
@@ -169,10 +189,10 @@ class SelfCheckStage:
         from autorig.selfcheck.repair import repair_weights
 
         t, prep = self.topo, self.prep
-        for _ in range(REPAIR_ROUNDS):
+        for k in range(REPAIR_ROUNDS):
             w_base, n = repair_weights(t.rest, np.asarray(att.unposed.verts)[t.rep], t.edges,
                                        np.asarray(att.unposed.weights)[t.rep], faces=t.faces,
-                                       joints=att.skel.posed_joints)
+                                       joints=att.skel.posed_joints, grow=REPAIR_GROW * k)
             if n == 0:
                 return
             w = Weights(att.weights.raw, att.weights.work, w_base[prep.base_index])
@@ -218,7 +238,7 @@ class SelfCheckStage:
             w = first.weights
             w = Weights(w.raw[:, perm], w.work[:, perm], w.full[:, perm])
             return Attempt(name, joints, rots, skel, w, p.unpose(prep, skel, rots, w))
-        if name.startswith("views_"):
+        if name.startswith("views_") or name == "half_turn":
             readout = getattr(j0, "readout", None)
             if readout is None:
                 return None

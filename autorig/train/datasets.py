@@ -12,6 +12,9 @@ Augmentations:
   (skeleton.FLIP_PERMUTATION) and random quarter turns of the grid about its
   vertical centre line (an exact voxel permutation; the builder already applies a
   continuous random yaw per pose, so resampling the grid, which blurs it, is not needed).
+  Optionally (``shape_prob``) the shape itself is varied: each axis stretched by its own
+  log-normal factor and the surface moved in or out by a constant (:func:`shape_jitter`),
+  so that a network learning from few characters sees other proportions and thicknesses.
 - RotNet: continuous random yaw of joints and rotations, mirror, and Gaussian joint
   noise (sigma drawn per sample up to ``noise_std`` character heights), or
   JointNet's own predictions when a predictions file is given.
@@ -196,6 +199,32 @@ def resample_grid(sdf: np.ndarray, resolution: int) -> np.ndarray:
     return F.interpolate(t, size=(resolution,) * 3, mode="trilinear", align_corners=False)[0, 0].numpy()
 
 
+def shape_jitter(sdf: np.ndarray, jidx: np.ndarray, scales, offset: float) -> tuple[np.ndarray, np.ndarray]:
+    """Stretch a grid's shape about the grid centre by per-axis ``scales`` and move its surface
+    outwards by ``offset`` (world units; negative: inwards), with its joints.
+
+    The stretched field is rescaled by the scales' geometric mean, so it stays a distance field to
+    first order (exact for equal scales). Trilinear, edge values continued outside the grid (the
+    grid's border is outside the body).
+
+    Args:
+        sdf: (R, R, R) signed distances, negative inside; jidx: (J, 3) joints in grid index
+            coordinates (voxel centres at integers); scales: (3,) > 0.
+    Returns:
+        ((R, R, R) float32, (J, 3) float64).
+    """
+    from scipy.ndimage import affine_transform
+
+    s = np.asarray(scales, dtype=np.float64).reshape(3)
+    R = np.asarray(sdf.shape, dtype=np.float64)
+    c = (R - 1.0) / 2.0
+    # output index i reads input index c + (i - c) / s
+    out = affine_transform(np.asarray(sdf, dtype=np.float32), 1.0 / s, offset=c - c / s, order=1,
+                           mode="nearest", prefilter=False)
+    out = out * np.float32(np.exp(np.log(s).mean())) - np.float32(offset)
+    return out.astype(np.float32), c + (np.asarray(jidx, dtype=np.float64) - c) * s
+
+
 class JointNetDataset(_ShardDataset):
     """Items: input (1,R,R,R) float32 in [-1,1]; sdf (R,R,R); joints (22,3) network frame;
     joints_hm (22,3) heatmap indices; origin (3,); voxel_size (); height () (= norm_scale)."""
@@ -204,8 +233,12 @@ class JointNetDataset(_ShardDataset):
 
     def __init__(self, shards, resolution: int, clip_voxels: float = 8.0, seed: int = 0, augment: bool = False,
                  flip_prob: float = 0.5, yaw90: bool = True, max_poses: int | None = None, canonical: bool = False,
-                 facing_noise_deg: float = 0.0):
+                 facing_noise_deg: float = 0.0, shape_prob: float = 0.0, scale_std: float = 0.1,
+                 offset_voxels: float = 1.0):
         self.resolution, self.clip_voxels = int(resolution), float(clip_voxels)
+        # shape_prob: share of training grids given shape_jitter (per-axis log-scale std scale_std,
+        # surface offset uniform within +-offset_voxels voxels)
+        self.shape_prob, self.scale_std, self.offset_voxels = float(shape_prob), float(scale_std), float(offset_voxels)
         self.flip_prob, self.yaw90 = float(flip_prob), bool(yaw90)
         # canonical: every grid turned by the quarter turns that bring its skeleton's facing nearest +Z
         # (autorig.models.jointnet.canonical_turns_for; with augment, of a facing jittered by
@@ -239,6 +272,9 @@ class JointNetDataset(_ShardDataset):
         if self.augment or self.canonical:
             rng = self.rng(i) if self.augment else None
             jidx = np.asarray(spec.world_to_grid(joints), dtype=np.float64)
+            if rng is not None and self.shape_prob > 0 and rng.random() < self.shape_prob:
+                sdf, jidx = shape_jitter(sdf, jidx, np.exp(rng.normal(0.0, self.scale_std, 3)),
+                                         float(rng.uniform(-1.0, 1.0)) * self.offset_voxels * vs)
             if self.canonical:
                 sdf, jidx = yaw90_sample(sdf, jidx, canonical_turns_for(joints, rng, self.facing_noise_deg))
             if rng is not None and rng.random() < self.flip_prob:
