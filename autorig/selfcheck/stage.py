@@ -7,7 +7,8 @@ pipeline's stage outputs, and touches none of the stages before it:
    (:func:`autorig.selfcheck.verdict.judge`);
 2. **repair** its weights where the unposing tore the mesh (faces stretched > 4x on more than
    :data:`REPAIR_MIN_SHARE` of the mesh; :mod:`autorig.selfcheck.repair`), unpose again, and keep
-   the repaired rig only if fewer faces are stretched;
+   the repaired rig only if fewer faces are stretched; up to :data:`REPAIR_ROUNDS` rounds, each
+   re-solving :data:`REPAIR_GROW` more rings of neighbours around the flung vertices;
 3. **second try** (``Pipeline(second_try=True)``, ``autorig rig --second-try``; off by default, as on
    validation it made more rigs worse than better: docs/selfcheck.md) when the verdict is not
    ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
