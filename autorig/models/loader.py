@@ -221,7 +221,8 @@ class ViewReadout:
         from autorig.models.jointnet import read_canonical
 
         def half_turn():
-            f = torch.as_tensor(facing).reshape(-1, 3) * torch.tensor([-1.0, 1.0, -1.0], dtype=torch.as_tensor(facing).dtype)
+            f = torch.as_tensor(facing).reshape(-1, 3)
+            f = f * f.new_tensor([-1.0, 1.0, -1.0])     # turned half a turn about the vertical
             with torch.inference_mode():
                 return [("half_turn", read_canonical(model, x, {**decode_cfg, "facing_check": False}, f)[0])]
 
