@@ -85,7 +85,7 @@ def main(argv=None) -> int:
 
     # ------------------------------------------------------------------ data
     R, clip = int(mc["resolution"]), float(mc.get("clip_voxels", 8.0))
-    train_ds = JointNetDataset(list_shards(dc["root"], dc["train_split"])[: dc.get("max_shards")], resolution=R,
+    train_ds = JointNetDataset(common.train_shards(dc), resolution=R,
                                clip_voxels=clip, seed=cfg["seed"], augment=ac["enabled"], flip_prob=ac["flip_prob"],
                                yaw90=ac["yaw90"], max_poses=dc.get("max_poses"),
                                shape_prob=float(ac.get("shape_prob", 0.0)), scale_std=float(ac.get("scale_std", 0.1)),
@@ -119,7 +119,7 @@ def main(argv=None) -> int:
             step, start_epoch, epoch_step, best = st["step"], st["epoch"], st["epoch_step"], st["best_metric"]
             if rt.is_main:
                 print(f"resumed from {out_dir / 'last.pt'} at step {step} (epoch {start_epoch}, +{epoch_step} steps)")
-                for w in common.resume_warnings(st, len(train_ds), dc["root"]):
+                for w in common.resume_warnings(st, len(train_ds), common.train_roots(dc)):
                     print(f"warning: {w}")
     if step == 0 and tc.get("init_from"):
         common.init_from_checkpoint(tc["init_from"], model, "facingnet")
@@ -178,7 +178,7 @@ def main(argv=None) -> int:
             best = common.save_last_and_best(
                 out_dir, net="facingnet", model=model, opt=opt, sched=sched, scaler=scaler, step=step,
                 epoch=epoch + 1 if epoch_done else epoch, epoch_step=0 if epoch_done else epoch_step, cfg=cfg,
-                metric=val[tc["best_metric"]], best=best, metrics=val, data_root=dc["root"],
+                metric=val[tc["best_metric"]], best=best, metrics=val, data_root=common.train_roots(dc),
                 n_train=len(train_ds))
         if epoch_done:
             epoch, epoch_step = epoch + 1, 0

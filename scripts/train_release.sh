@@ -51,12 +51,16 @@
 #  11. jitter: JointNet fine-tuned 2 epochs from stage 8's with the training turn's facing jittered 30 degrees
 #      (not 15), RotNet fine-tuned on its predictions read with stage 10's FacingNet, exported with that
 #      FacingNet and the kept SkinNet to RUNS/jitter/export: the shipped weights (docs/releases/jitter.md).
+#  12. extra: 16 more poses of every real training character (configs/data/cpu_real_extra.yaml, train split
+#      only), FacingNet and JointNet fine-tuned from stages 10 and 11 on both training sets, exported with
+#      stage 11's RotNet and the kept SkinNet to RUNS/extra/export: a candidate, better than the shipped
+#      weights on validation, not yet shipped (docs/releases/jitter.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
-#                sides_skin, facing and jitter only when named); BASE_WEIGHTS=DIR with
+#                sides_skin, facing, jitter and extra only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -368,4 +372,33 @@ if [[ " $STAGES " == *" jitter "* ]]; then
     train.init_from="$R8/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R11/pred_train.npz"
   python scripts/export_weights.py --jointnet "$R11/jointnet/tuned.pt" --rotnet "$R11/rotnet/best.pt" \
     --skinnet "$R8/init/skinnet.pt" --facingnet "$FN" --rotnet-views 4 --out "$R11/export"
+fi
+
+if [[ " $STAGES " == *" extra "* ]]; then
+  # 12. more real training samples: 16 more poses of every real training character (cpu_real_extra.yaml,
+  #     its train split only, the same characters), FacingNet fine-tuned 6 epochs from stage facing's best and
+  #     JointNet 1 epoch from stage jitter's on cpu_all's training split plus those; exported with stage
+  #     jitter's RotNet and the kept SkinNet to RUNS/extra/export (a candidate: docs/releases/jitter.md)
+  R8=${SIDES_RUNS:-$RUNS/sides}
+  R10="$RUNS/facing"
+  R11="$RUNS/jitter"
+  R12="$RUNS/extra"
+  DATA="$ROOT/cpu_all"
+  EXTRA="$ROOT/cpu_real_extra"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/build_dataset.py --config configs/data/cpu_real_extra.yaml --out "$EXTRA" --splits train \
+    "${LIMIT_ARG[@]}"
+  python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R12/facingnet") profile=paper \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA]" out_dir="$R12/facingnet" threads="$THREADS" \
+    train.batch_size=16 train.epochs=6 train.lr=3.0e-4 train.val_every_steps=400 \
+    train.init_from="$R10/facingnet/best.pt"
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R12/jointnet") profile=cpu_sides \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA]" out_dir="$R12/jointnet" threads="$THREADS" \
+    train.init_from="$R11/jointnet/tuned.pt" augment.facing_noise_deg=30.0 train.lr=2.0e-4 train.epochs=1 \
+    train.val_every_steps=1000 train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
+  # the last steps: FacingNet's 400-pose validation is too coarse to pick a checkpoint by, and JointNet's
+  # reads the true facing
+  [ -f "$R12/jointnet/tuned.pt" ] || cp "$R12/jointnet/last.pt" "$R12/jointnet/tuned.pt"
+  python scripts/export_weights.py --jointnet "$R12/jointnet/tuned.pt" --rotnet "$R11/rotnet/best.pt" \
+    --skinnet "$R8/init/skinnet.pt" --facingnet "$R12/facingnet/last.pt" --rotnet-views 4 --out "$R12/export"
 fi

@@ -130,3 +130,26 @@ def test_init_from_starts_from_the_source_weights(net, synth_root, tmp_path):
     r = subprocess.run(args, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
     assert r.returncode != 0
     assert "init_from" in r.stderr and r.stderr.strip().count("\n") == 0, r.stderr[-2000:]
+
+
+@pytest.mark.parametrize("net", ["facingnet", "jointnet"])
+def test_extra_train_roots_add_their_training_split_and_their_hash(net, synth_root, tmp_path):
+    """data.extra_train_roots: another dataset's training shards join the training set (its validation
+    split is never read), and the checkpoint's data manifest hash covers both datasets."""
+    import hashlib
+    import json
+
+    extra = make_dataset(tmp_path / "extra", n_train=2, n_val=1, poses=4, resolution=32)
+    (extra / "manifest.json").write_text(json.dumps({"content_hash": "extra-2"}))
+    (extra / "val" / "synth100.npz").write_bytes(b"not a shard")      # would fail if it were read
+    r = _run(net, synth_root, tmp_path / "out", ["train.epochs=1", "train.max_steps=1",
+                                                 f"data.extra_train_roots=[{extra}]"])
+    n_train = (3 + 2) * 4       # characters x poses
+    assert f"{n_train} train" in r.stdout, r.stdout[-2000:]
+    st = torch.load(tmp_path / "out" / "last.pt", weights_only=True)
+    base = json.loads((synth_root / "manifest.json").read_text())["content_hash"]
+    assert st["data_manifest_hash"] == "sha256:" + hashlib.sha256(f"{base}\nextra-2".encode()).hexdigest()
+    # one root: the hash is that root's own, as before
+    from autorig.train.checkpoint import manifest_hash
+
+    assert manifest_hash([str(synth_root)]) == manifest_hash(str(synth_root)) == base

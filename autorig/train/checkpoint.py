@@ -65,9 +65,17 @@ def git_revision(repo: str | Path | None = None) -> str:
         return "unknown"
 
 
-def manifest_hash(data_root: str | Path | None) -> str:
+def manifest_hash(data_root: "str | Path | list | tuple | None") -> str:
     """The dataset's content hash from ``manifest.json`` (its own ``content_hash`` /
-    ``hash`` field when present, else the SHA-256 of the manifest file), or ``none``."""
+    ``hash`` field when present, else the SHA-256 of the manifest file), or ``none``.
+
+    Several roots (a training set read from more than one dataset folder): ``sha256:`` of their
+    hashes in order, one per line; a list of one root is that root's hash."""
+    if isinstance(data_root, (list, tuple)):
+        if len(data_root) == 1:
+            return manifest_hash(data_root[0])
+        joined = "\n".join(manifest_hash(r) for r in data_root)
+        return "sha256:" + hashlib.sha256(joined.encode()).hexdigest()
     if not data_root:
         return "none"
     p = Path(data_root) / "manifest.json"

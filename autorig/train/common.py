@@ -138,7 +138,22 @@ def init_from_checkpoint(path: str | Path, model, net: str) -> None:
         raise InputError(f"train.init_from: {path} does not fit this model ({first})") from None
 
 
-def resume_warnings(st: dict, n_train: int, data_root: str) -> list[str]:
+def train_roots(dc: dict) -> list[str]:
+    """The dataset folders a trainer reads its training split from: ``data.root``, then each of
+    ``data.extra_train_roots`` (more training samples built by another data config, e.g.
+    ``configs/data/cpu_real_extra.yaml``; their validation and test splits are never read)."""
+    return [dc["root"], *[str(r) for r in (dc.get("extra_train_roots") or [])]]
+
+
+def train_shards(dc: dict) -> list:
+    """Every training shard of :func:`train_roots`, root by root, cut to ``data.max_shards``."""
+    from .datasets import list_shards
+
+    shards = [s for r in train_roots(dc) for s in list_shards(r, dc["train_split"])]
+    return shards[: dc.get("max_shards")]
+
+
+def resume_warnings(st: dict, n_train: int, data_root) -> list[str]:
     """Reasons a resumed run will not continue the saved one exactly (printed, not fatal)."""
     from .checkpoint import manifest_hash
 
