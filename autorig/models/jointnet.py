@@ -585,10 +585,13 @@ def canonical_views(model: "JointNet", x: torch.Tensor, turns, mirror: bool = Tr
     return [torch.cat([_turn(c[b:b + 1], 4 - turns[b]) for b in range(B)]) for c in canon]
 
 
+def _mean_of_views(views: list[torch.Tensor]) -> torch.Tensor:
+    return views[0] if len(views) == 1 else 0.5 * (views[0] + views[1])
+
+
 def canonical_logits(model: "JointNet", x: torch.Tensor, turns, mirror: bool = True) -> torch.Tensor:
     """The mean of :func:`canonical_views`: (B, 22, R/2, R/2, R/2)."""
-    v = canonical_views(model, x, turns, mirror=mirror)
-    return v[0] if len(v) == 1 else 0.5 * (v[0] + v[1])
+    return _mean_of_views(canonical_views(model, x, turns, mirror=mirror))
 
 
 def peak_confidence(logits: torch.Tensor) -> torch.Tensor:
@@ -610,12 +613,12 @@ def read_canonical(model: "JointNet", x: torch.Tensor, decode: dict, facing) -> 
     turns = facing_quarter_turns(f.reshape(-1, 3))
     mirror = bool(decode.get("mirror_tta", True))
     views = canonical_views(model, x, turns, mirror=mirror)
-    logits = views[0] if len(views) == 1 else 0.5 * (views[0] + views[1])
+    logits = _mean_of_views(views)
     if decode.get("facing_check"):
         # a facing wrong by a half turn shows the network a body from behind; read that view too and
         # keep whichever the heatmaps are surer of (the mean of the joints' peak log-probability)
         back_views = canonical_views(model, x, (turns + 2) % 4, mirror=mirror)
-        back = back_views[0] if len(back_views) == 1 else 0.5 * (back_views[0] + back_views[1])
+        back = _mean_of_views(back_views)
         better = peak_confidence(back) > peak_confidence(logits)
         logits = torch.where(better[:, None, None, None, None], back, logits)
         views = [torch.where(better[:, None, None, None, None], b, v) for b, v in zip(back_views, views)]
