@@ -121,3 +121,24 @@ def test_curves_against_cpu_hours_accumulate_the_logged_cpu_time(tmp_path):
 
     with pytest.raises(ValueError):
         plot_curves(csv, tmp_path / "d.png", ["val_mpjpe"], x="minutes")
+
+
+def test_a_chain_of_runs_starts_each_where_the_one_before_ended(tmp_path):
+    """A run fine-tuned from another continues its steps and CPU-hours on the curve."""
+    from autorig.train.plots import chained_runs, plot_curves
+
+    a = [{"step": "500", "cpu_s": "1800"}, {"step": "1000", "cpu_s": "1800"}]
+    b = [{"step": "200", "cpu_s": "3600"}, {"step": "400", "cpu_s": "720"}]
+    (sa, ha), (sb, hb) = chained_runs([a, b])
+    assert sa == [500.0, 1000.0] and ha == [0.5, 1.0]
+    assert sb == [1200.0, 1400.0] and hb == [2.0, 2.2]
+    for name, rows in (("a", a), ("b", b)):
+        (tmp_path / f"{name}.csv").write_text("step,cpu_s,train_loss,val_mpjpe\n" + "".join(
+            f"{r['step']},{r['cpu_s']},0.1,0.05\n" for r in rows))
+    out = plot_curves([tmp_path / "a.csv", tmp_path / "b.csv"], tmp_path / "c.png", ["val_mpjpe"],
+                      x="cpu_hours", labels=["a", "b"])
+    assert out.stat().st_size > 1000
+    import pytest
+
+    with pytest.raises(ValueError, match="labels"):
+        plot_curves([tmp_path / "a.csv"], tmp_path / "d.png", ["val_mpjpe"], labels=["a", "b"])

@@ -153,3 +153,48 @@ def test_extra_train_roots_add_their_training_split_and_their_hash(net, synth_ro
     from autorig.train.checkpoint import manifest_hash
 
     assert manifest_hash([str(synth_root)]) == manifest_hash(str(synth_root)) == base
+
+
+def _training_state(repo, *args, env=None):
+    import os
+    import subprocess
+
+    return subprocess.run(["bash", str(repo / "scripts" / "training_state.sh"), *args], capture_output=True,
+                          text=True, env={**os.environ, **(env or {})}, check=True).stdout
+
+
+def test_training_state_restores_only_into_its_own_stage(tmp_path):
+    """The committed state names its stage: a new machine resumes that stage's runs, and a finished
+    stage's checkpoints never become the start of another stage's run."""
+    import shutil
+
+    repo = tmp_path / "repo"
+    (repo / "scripts").mkdir(parents=True)
+    shutil.copy(REPO / "scripts" / "training_state.sh", repo / "scripts")
+    run = tmp_path / "runs" / "sides"
+    (run / "jointnet").mkdir(parents=True)
+    (run / "jointnet" / "last.pt").write_bytes(b"sides-jointnet")
+    (run / "jointnet" / "metrics.csv").write_text("step\n1\n")
+    (run / "facingnet").mkdir()
+    (run / "facingnet" / "last.pt").write_bytes(b"x" * (2 << 20))          # 2 MB: over MAX_MB=1
+    out = _training_state(repo, "save", str(run), env={"MAX_MB": "1"})
+    assert "not saved" in out and "facingnet" in out
+    assert (repo / "training" / "STAGE").read_text().strip() == "sides"
+    assert (repo / "training" / "jointnet.pt").read_bytes() == b"sides-jointnet"
+    assert not (repo / "training" / "facingnet.pt").exists()
+
+    fresh = tmp_path / "machine2" / "sides"
+    _training_state(repo, "restore", str(fresh))
+    assert (fresh / "jointnet" / "last.pt").read_bytes() == b"sides-jointnet"
+    assert (fresh / "jointnet" / "metrics.csv").read_text() == "step\n1\n"
+    other = tmp_path / "machine2" / "extra"
+    assert "nothing restored" in _training_state(repo, "restore", str(other))
+    assert not other.exists()
+
+    # saving another stage replaces the whole state
+    run2 = tmp_path / "runs" / "extra"
+    (run2 / "rotnet").mkdir(parents=True)
+    (run2 / "rotnet" / "last.pt").write_bytes(b"extra-rotnet")
+    _training_state(repo, "save", str(run2))
+    assert (repo / "training" / "STAGE").read_text().strip() == "extra"
+    assert sorted(p.name for p in (repo / "training").iterdir()) == ["STAGE", "rotnet.pt"]

@@ -17,11 +17,27 @@ def cpu_hours(rows: list[dict]) -> list[float]:
     return out
 
 
-def plot_curves(metrics_csv: str | Path, out_png: str | Path, metrics: list[str], title: str = "",
-                train_key: str = "train_loss", x: str = "step") -> Path:
+def chained_runs(runs: list[list[dict]]) -> list[tuple[list[float], list[float]]]:
+    """The (steps, CPU-hours) of each run of a chain, each run fine-tuned from the one before it,
+    so that its axes start where that run ended: (rows of run i) -> (steps + the steps before,
+    :func:`cpu_hours` + the CPU-hours before)."""
+    out, s0, h0 = [], 0.0, 0.0
+    for rows in runs:
+        steps = [s0 + float(r["step"]) for r in rows]
+        hours = [h0 + h for h in cpu_hours(rows)]
+        out.append((steps, hours))
+        if rows:
+            s0, h0 = steps[-1], hours[-1]
+    return out
+
+
+def plot_curves(metrics_csv, out_png: str | Path, metrics: list[str], title: str = "",
+                train_key: str = "train_loss", x: str = "step", labels: list[str] | None = None) -> Path:
     """Plot ``train_key`` and the given validation ``metrics`` against the training step
     (``x="step"``) or the CPU-hours spent (``x="cpu_hours"``, :func:`cpu_hours`).
 
+    ``metrics_csv`` is one run's metrics.csv or a list of them: a chain of runs, each fine-tuned
+    from the one before (:func:`chained_runs`), drawn one colour each (``labels``: their names).
     One panel per metric (the training loss first); writes ``out_png`` atomically.
     """
     import os
@@ -32,22 +48,31 @@ def plot_curves(metrics_csv: str | Path, out_png: str | Path, metrics: list[str]
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    with open(metrics_csv, newline="") as f:
-        rows = list(csv.DictReader(f))
-    if not rows:
-        raise ValueError(f"{metrics_csv}: no rows")
     if x not in ("step", "cpu_hours"):
         raise ValueError(f"x must be step or cpu_hours, not {x!r}")
-    steps = [float(r["step"]) for r in rows] if x == "step" else cpu_hours(rows)
+    paths = [metrics_csv] if isinstance(metrics_csv, (str, Path)) else list(metrics_csv)
+    if labels is not None and len(labels) != len(paths):
+        raise ValueError(f"{len(labels)} labels for {len(paths)} runs")
+    runs = []
+    for path in paths:
+        with open(path, newline="") as f:
+            rows = list(csv.DictReader(f))
+        if not rows:
+            raise ValueError(f"{path}: no rows")
+        runs.append(rows)
+    axes_x = [steps if x == "step" else hours for steps, hours in chained_runs(runs)]
     keys = [train_key] + list(metrics)
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.4), squeeze=False)
     for ax, k in zip(axes[0], keys):
-        ys = [float(r[k]) for r in rows]
-        ax.plot(steps, ys, marker="o", ms=3)
+        for i, (rows, xs) in enumerate(zip(runs, axes_x)):
+            ys = [float(r[k]) for r in rows]
+            ax.plot(xs, ys, marker="o", ms=3, label=None if labels is None else labels[i])
         ax.set_xlabel("step" if x == "step" else "CPU-hours")
         ax.set_title(k)
         ax.grid(alpha=0.3)
-        ax.annotate(f"{ys[-1]:.4g}", (steps[-1], ys[-1]), textcoords="offset points", xytext=(-10, 8), fontsize=8)
+        ax.annotate(f"{ys[-1]:.4g}", (xs[-1], ys[-1]), textcoords="offset points", xytext=(-10, 8), fontsize=8)
+    if labels is not None:
+        axes[0][0].legend(fontsize=7)
     if title:
         fig.suptitle(title, fontsize=10)
     fig.tight_layout()
