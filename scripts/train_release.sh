@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped weights, in eleven stages; every step resumes after a kill (re-run the
+# The recipe of the shipped weights, in thirteen stages; every step resumes after a kill (re-run the
 # script: the builds skip finished shards, the trainers continue from last.pt).
 #
 #   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
@@ -50,17 +50,20 @@
 #      Run within one session: its checkpoint with the optimiser state is over training/'s 10 MB.
 #  11. jitter: JointNet fine-tuned 2 epochs from stage 8's with the training turn's facing jittered 30 degrees
 #      (not 15), RotNet fine-tuned on its predictions read with stage 10's FacingNet, exported with that
-#      FacingNet and the kept SkinNet to RUNS/jitter/export: the shipped weights (docs/releases/jitter.md).
+#      FacingNet and the kept SkinNet to RUNS/jitter/export: the release before (docs/releases/jitter.md).
 #  12. extra: 16 more poses of every real training character (configs/data/cpu_real_extra.yaml, train split
-#      only), FacingNet and JointNet fine-tuned from stages 10 and 11 on both training sets, exported with
-#      stage 11's RotNet and the kept SkinNet to RUNS/extra/export: a candidate, better than the shipped
-#      weights on validation, not yet shipped (docs/releases/jitter.md).
+#      only, the same characters), FacingNet and JointNet fine-tuned from stages 10 and 11 on both training
+#      sets, RotNet on that JointNet's predictions, JointNet one more epoch, exported with the kept SkinNet
+#      to RUNS/extra/export.
+#  13. more: a third draw (the same file, seed 2028), FacingNet and JointNet fine-tuned from stage 12's on all
+#      three, exported with stage 12's RotNet and the kept SkinNet to RUNS/more/export: the shipped weights
+#      (docs/releases/more.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
-#                sides_skin, facing, jitter and extra only when named); BASE_WEIGHTS=DIR with
+#                sides_skin, facing, jitter, extra and more only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -377,8 +380,8 @@ fi
 if [[ " $STAGES " == *" extra "* ]]; then
   # 12. more real training samples: 16 more poses of every real training character (cpu_real_extra.yaml,
   #     its train split only, the same characters), FacingNet fine-tuned 6 epochs from stage facing's best and
-  #     JointNet 1 epoch from stage jitter's on cpu_all's training split plus those; exported with stage
-  #     jitter's RotNet and the kept SkinNet to RUNS/extra/export (a candidate: docs/releases/jitter.md)
+  #     JointNet 2 epochs from stage jitter's on cpu_all's training split plus those, RotNet on the first
+  #     epoch's predictions; exported with the kept SkinNet to RUNS/extra/export (docs/releases/more.md)
   R8=${SIDES_RUNS:-$RUNS/sides}
   R10="$RUNS/facing"
   R11="$RUNS/jitter"
@@ -399,6 +402,47 @@ if [[ " $STAGES " == *" extra "* ]]; then
   # the last steps: FacingNet's 400-pose validation is too coarse to pick a checkpoint by, and JointNet's
   # reads the true facing
   [ -f "$R12/jointnet/tuned.pt" ] || cp "$R12/jointnet/last.pt" "$R12/jointnet/tuned.pt"
-  python scripts/export_weights.py --jointnet "$R12/jointnet/tuned.pt" --rotnet "$R11/rotnet/best.pt" \
+  # RotNet fine-tuned from stage jitter's on this JointNet's predictions (read with the new FacingNet)
+  predictions "$R12" train "$R12/facingnet/last.pt"
+  python scripts/train_rotnet.py --config configs/rotnet.yaml $(resume "$R12/rotnet") \
+    data.root="$DATA" out_dir="$R12/rotnet" threads="$THREADS" train.epochs=60 \
+    train.init_from="$R11/rotnet/best.pt" augment.noise_std=0.04 augment.predictions="$R12/pred_train.npz"
+  # one more JointNet epoch at half the learning rate (validation MPJPE was still falling at the end of
+  # the first); the RotNet above learnt from the first epoch's predictions
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R12/jointnet2") profile=cpu_sides \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA]" out_dir="$R12/jointnet2" threads="$THREADS" \
+    train.init_from="$R12/jointnet/tuned.pt" augment.facing_noise_deg=30.0 train.lr=1.0e-4 train.epochs=1 \
+    train.val_every_steps=1000 train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
+  [ -f "$R12/jointnet2/tuned.pt" ] || cp "$R12/jointnet2/last.pt" "$R12/jointnet2/tuned.pt"
+  python scripts/export_weights.py --jointnet "$R12/jointnet2/tuned.pt" --rotnet "$R12/rotnet/best.pt" \
     --skinnet "$R8/init/skinnet.pt" --facingnet "$R12/facingnet/last.pt" --rotnet-views 4 --out "$R12/export"
+fi
+
+if [[ " $STAGES " == *" more "* ]]; then
+  # 13. more: a third draw of the real training characters (cpu_real_extra.yaml with seed 2028: 16 more
+  #     poses each, other poses, yaw and augmentation), FacingNet and JointNet fine-tuned from stage extra's
+  #     on cpu_all's training split plus both draws; exported with stage extra's RotNet (its fine-tune on
+  #     predictions changed no validation figure by more than 0.0004) and the kept SkinNet
+  R8=${SIDES_RUNS:-$RUNS/sides}
+  R12="$RUNS/extra"
+  R13="$RUNS/more"
+  DATA="$ROOT/cpu_all"
+  EXTRA="$ROOT/cpu_real_extra"
+  EXTRA2="$ROOT/cpu_real_extra2"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/build_dataset.py --config configs/data/cpu_real_extra.yaml --out "$EXTRA" --splits train \
+    "${LIMIT_ARG[@]}"
+  python scripts/build_dataset.py --config configs/data/cpu_real_extra.yaml --out "$EXTRA2" --splits train \
+    seed=2028 name=cpu_real_extra2 "${LIMIT_ARG[@]}"
+  python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R13/facingnet") profile=paper \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA2]" out_dir="$R13/facingnet" threads="$THREADS" \
+    train.batch_size=16 train.epochs=4 train.lr=2.0e-4 train.val_every_steps=400 \
+    train.init_from="$R12/facingnet/last.pt"
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R13/jointnet") profile=cpu_sides \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA2]" out_dir="$R13/jointnet" threads="$THREADS" \
+    train.init_from="$R12/jointnet2/tuned.pt" augment.facing_noise_deg=30.0 train.lr=1.5e-4 train.epochs=1 \
+    train.val_every_steps=1000 train.val_max_batches=80 train.best_metric=val/kind_mean/mpjpe
+  [ -f "$R13/jointnet/tuned.pt" ] || cp "$R13/jointnet/last.pt" "$R13/jointnet/tuned.pt"
+  python scripts/export_weights.py --jointnet "$R13/jointnet/tuned.pt" --rotnet "$R12/rotnet/best.pt" \
+    --skinnet "$R8/init/skinnet.pt" --facingnet "$R13/facingnet/last.pt" --rotnet-views 4 --out "$R13/export"
 fi
