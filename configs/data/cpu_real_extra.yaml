@@ -2,7 +2,8 @@
 # whether the networks' real-character errors come from too few real training samples): the same 186
 # rigged files split by design from real_characters.yaml (so no validation or test character, clip or
 # pose enters), 16 more poses each with other draws (seed 2027: poses, yaw, augmentation), no anny
-# bodies. Built with --splits train and read beside cpu_all's shards (docs/releases/jitter.md).
+# bodies. Built with --splits train and read beside cpu_all's shards; the shipped weights read two draws of
+# it, this seed and seed=2028 name=cpu_real_extra2 given on the command line (docs/releases/more.md).
 name: cpu_real_extra
 seed: 2027
 workers: 2
