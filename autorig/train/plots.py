@@ -31,7 +31,7 @@ def chained_runs(runs: list[list[dict]]) -> list[tuple[list[float], list[float]]
     return out
 
 
-def plot_curves(metrics_csv, out_png: str | Path, metrics: list[str], title: str = "",
+def plot_curves(metrics_csv: "str | Path | list[str | Path]", out_png: str | Path, metrics: list[str], title: str = "",
                 train_key: str = "train_loss", x: str = "step", labels: list[str] | None = None) -> Path:
     """Plot ``train_key`` and the given validation ``metrics`` against the training step
     (``x="step"``) or the CPU-hours spent (``x="cpu_hours"``, :func:`cpu_hours`).
