@@ -55,8 +55,8 @@
 #      only, the same characters), FacingNet and JointNet fine-tuned from stages 10 and 11 on both training
 #      sets, RotNet on that JointNet's predictions, JointNet one more epoch, exported with the kept SkinNet
 #      to RUNS/extra/export.
-#  13. more: a third draw (the same file, seed 2028), FacingNet and JointNet fine-tuned from stage 12's on all
-#      three, exported with stage 12's RotNet and the kept SkinNet to RUNS/more/export: the shipped weights
+#  13. more: a second draw of it (the same file, seed 2028), FacingNet and JointNet fine-tuned from stage 12's on all
+#      three training sets, exported with stage 12's RotNet and the kept SkinNet to RUNS/more/export: the shipped weights
 #      (docs/releases/more.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
@@ -419,7 +419,7 @@ if [[ " $STAGES " == *" extra "* ]]; then
 fi
 
 if [[ " $STAGES " == *" more "* ]]; then
-  # 13. more: a third draw of the real training characters (cpu_real_extra.yaml with seed 2028: 16 more
+  # 13. more: a second draw of the real training characters (cpu_real_extra.yaml with seed 2028: 16 more
   #     poses each, other poses, yaw and augmentation), FacingNet and JointNet fine-tuned from stage extra's
   #     on cpu_all's training split plus both draws; exported with stage extra's RotNet (its fine-tune on
   #     predictions changed no validation figure by more than 0.0004) and the kept SkinNet
