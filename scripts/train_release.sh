@@ -91,6 +91,14 @@ predictions() {
   python scripts/predict_joints.py --checkpoint "$1/jointnet/tuned.pt" --facing "$fn" \
     --data "$DATA" --split "$2" --out "$1/pred_$2.npz"
 }
+# real_draw OUT [KEY=VALUE...]: a draw of poses of the real training characters, the training split of
+# configs/data/cpu_real_extra.yaml (overrides such as its seed pick another draw); a no-op where built
+real_draw() {
+  local out=$1
+  shift
+  python scripts/build_dataset.py --config configs/data/cpu_real_extra.yaml --out "$out" --splits train "$@" \
+    "${LIMIT_ARG[@]}"
+}
 # rotnet_on_predictions RUN FACINGNET ROTNET_INIT: JointNet's own errors on the training split of
 # $DATA (RUN/jointnet/tuned.pt; plain forward pass: 8-view averaging would triple the time), then
 # RotNet fine-tuned from ROTNET_INIT on them into RUN/rotnet
@@ -389,8 +397,7 @@ if [[ " $STAGES " == *" extra "* ]]; then
   DATA="$ROOT/cpu_all"
   EXTRA="$ROOT/cpu_real_extra"
   python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
-  python scripts/build_dataset.py --config configs/data/cpu_real_extra.yaml --out "$EXTRA" --splits train \
-    "${LIMIT_ARG[@]}"
+  real_draw "$EXTRA"
   python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R12/facingnet") profile=paper \
     data.root="$DATA" data.extra_train_roots="[$EXTRA]" out_dir="$R12/facingnet" threads="$THREADS" \
     train.batch_size=16 train.epochs=6 train.lr=3.0e-4 train.val_every_steps=400 \
@@ -430,10 +437,8 @@ if [[ " $STAGES " == *" more "* ]]; then
   EXTRA="$ROOT/cpu_real_extra"
   EXTRA2="$ROOT/cpu_real_extra2"
   python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
-  python scripts/build_dataset.py --config configs/data/cpu_real_extra.yaml --out "$EXTRA" --splits train \
-    "${LIMIT_ARG[@]}"
-  python scripts/build_dataset.py --config configs/data/cpu_real_extra.yaml --out "$EXTRA2" --splits train \
-    seed=2028 name=cpu_real_extra2 "${LIMIT_ARG[@]}"
+  real_draw "$EXTRA"
+  real_draw "$EXTRA2" seed=2028 name=cpu_real_extra2
   python scripts/train_facingnet.py --config configs/facingnet.yaml $(resume "$R13/facingnet") profile=paper \
     data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA2]" out_dir="$R13/facingnet" threads="$THREADS" \
     train.batch_size=16 train.epochs=4 train.lr=2.0e-4 train.val_every_steps=400 \
