@@ -9,6 +9,7 @@ data:
   root: datasets/cpu    # a dataset folder (manifest.json, train/, val/); override with data.root=...
   train_split: train
   val_split: val
+  extra_train_roots: []  # more training shards: other dataset folders whose train split is added (e.g. configs/data/cpu_real_extra.yaml)
   max_shards: null      # use only the first N characters (quick runs)
   max_poses: null       # use only the first N poses per character
   num_workers: 0

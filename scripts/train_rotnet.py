@@ -87,11 +87,14 @@ def main(argv=None) -> int:
     out_dir = Path(cfg["out_dir"])
 
     # ------------------------------------------------------------------ data
-    train_shards = list_shards(dc["root"], dc["train_split"])[: dc.get("max_shards")]
+    train_shards = common.train_shards(dc)
     val_shards = list_shards(dc["root"], dc["val_split"])[: dc.get("max_shards")]
+    # augment.predictions were made on data.root's training split: the extra roots' shards (other poses
+    # of the same characters, under the same names) train on noise only
     train_ds = RotNetDataset(train_shards, seed=cfg["seed"], augment=ac["enabled"], noise_std=ac["noise_std"],
                              flip_prob=ac["flip_prob"], yaw=ac["yaw"], predictions=ac.get("predictions"),
-                             prediction_prob=ac.get("prediction_prob", 0.5), max_poses=dc.get("max_poses"))
+                             prediction_prob=ac.get("prediction_prob", 0.5), max_poses=dc.get("max_poses"),
+                             predicted_shards=list_shards(dc["root"], dc["train_split"]))
     val_ds = RotNetDataset(val_shards, seed=cfg["seed"], augment=False, noise_std=ac["val_noise_std"],
                            max_poses=dc.get("max_poses"))
     bs = int(tc["batch_size"])
@@ -121,7 +124,7 @@ def main(argv=None) -> int:
             step, start_epoch, epoch_step, best = st["step"], st["epoch"], st["epoch_step"], st["best_metric"]
             if rt.is_main:
                 print(f"resumed from {out_dir / 'last.pt'} at step {step} (epoch {start_epoch}, +{epoch_step} steps)")
-                for w in common.resume_warnings(st, len(train_ds), dc["root"]):
+                for w in common.resume_warnings(st, len(train_ds), common.train_roots(dc)):
                     print(f"warning: {w}")
     if step == 0 and tc.get("init_from"):
         # fine-tuning: another run's weights, with a fresh optimiser and schedule
@@ -184,7 +187,7 @@ def main(argv=None) -> int:
             best = common.save_last_and_best(
                 out_dir, net="rotnet", model=model, opt=opt, sched=sched, scaler=scaler, step=step,
                 epoch=epoch + 1 if epoch_done else epoch, epoch_step=0 if epoch_done else epoch_step, cfg=cfg,
-                metric=val[tc["best_metric"]], best=best, metrics=val, data_root=dc["root"],
+                metric=val[tc["best_metric"]], best=best, metrics=val, data_root=common.train_roots(dc),
                 n_train=len(train_ds))
         if epoch_done:
             epoch, epoch_step = epoch + 1, 0

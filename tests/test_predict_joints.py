@@ -66,6 +66,9 @@ def test_predictions_match_direct_decode_and_resume(synth, tmp_path):
     # RotNet's dataset reads the file and uses it in place of noise when drawn.
     rd = RotNetDataset(shards, augment=True, predictions=out, prediction_prob=1.0, flip_prob=0.0, yaw=False)
     assert all(p is not None for p in rd.pred)
+    # ... but only on the shards it was made on: another draw of the same characters keeps noise
+    part = RotNetDataset(shards, augment=True, predictions=out, prediction_prob=1.0, predicted_shards=shards[:1])
+    assert part.pred[0] is not None and all(p is None for p in part.pred[1:])
 
     # Resume: a deleted npz and one deleted part are rebuilt; the untouched part is reused as is.
     parts = out.with_name(out.name + ".parts")

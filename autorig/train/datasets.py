@@ -159,14 +159,14 @@ class _ShardDataset(Dataset):
             P = int(d["joints"].shape[0])
             if max_poses is not None:
                 P = min(P, int(max_poses))
-            self._keep(d, P)
+            self._keep(d, P, Path(path))
             self.characters.append(str(d["character"]) if "character" in d else Path(path).stem)
             kind = source_kind(d, self.characters[-1])
             self.kinds.append(KIND_NAMES.index(kind) if kind in KIND_NAMES else len(KIND_NAMES) - 1)
             self.joint_masks.append((~joint_placed(d)).astype(np.float32))
             self.index.extend((s, p) for p in range(P))
 
-    def _keep(self, d: dict, P: int) -> None:
+    def _keep(self, d: dict, P: int, path: Path) -> None:
         raise NotImplementedError
 
     def set_epoch(self, epoch: int) -> None:
@@ -247,7 +247,7 @@ class JointNetDataset(_ShardDataset):
         self.sdf, self.joints, self.origin, self.vsize, self.height = [], [], [], [], []
         super().__init__(shards, seed, augment, max_poses)
 
-    def _keep(self, d, P):
+    def _keep(self, d, P, path):
         self.sdf.append(np.ascontiguousarray(d["sdf"][:P]))
         self.joints.append(d["joints"][:P].astype(np.float64))
         self.origin.append(d["grid_origin"][:P].astype(np.float64))
@@ -307,23 +307,29 @@ class RotNetDataset(_ShardDataset):
 
     def __init__(self, shards, seed: int = 0, augment: bool = False, noise_std: float = 0.0,
                  flip_prob: float = 0.5, yaw: bool = True, predictions: str | Path | None = None,
-                 prediction_prob: float = 0.5, max_poses: int | None = None):
+                 prediction_prob: float = 0.5, max_poses: int | None = None, predicted_shards=None):
+        """``predictions``: an npz of JointNet's joints {character: (P, 22, 3)} made on one dataset's
+        split (``scripts/predict_joints.py``); ``predicted_shards``: the shard paths it was made on
+        (default: all). Another dataset of the same characters (a further draw of poses) holds other
+        poses under the same names, so its shards must not take those predictions."""
         self.noise_std, self.flip_prob, self.yaw = float(noise_std), float(flip_prob), bool(yaw)
         self.joints, self.rot, self.height, self.pred = [], [], [], []
         self.prediction_prob = float(prediction_prob)
         self._pred_file = None
+        self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
         if predictions:
             with np.load(predictions, allow_pickle=False) as z:
                 self._pred_file = {k: z[k] for k in z.files}
         super().__init__(shards, seed, augment, max_poses)
 
-    def _keep(self, d, P):
+    def _keep(self, d, P, path):
         self.joints.append(d["joints"][:P].astype(np.float64))
         self.rot.append(d["rotations"][:P].astype(np.float64))
         self.height.append(d["norm_scale"][:P].astype(np.float64))
         char = str(d["character"]) if "character" in d else None
         pred = None
-        if self._pred_file is not None and char in self._pred_file:
+        if (self._pred_file is not None and char in self._pred_file
+                and (self._predicted is None or path.resolve() in self._predicted)):
             pred = self._pred_file[char][:P].astype(np.float64)
         self.pred.append(pred)
 
@@ -384,7 +390,7 @@ class SkinNetDataset(_ShardDataset):
             self.KEYS = self.KEYS + ("sdf",)
         super().__init__(shards, seed, augment, max_poses)
 
-    def _keep(self, d, P):
+    def _keep(self, d, P, path):
         self.verts.append(d["verts"][:P].astype(np.float32))
         self.edges.append(d["edges"].astype(np.int64))
         self.weights.append(d["weights"].astype(np.float32))
