@@ -301,7 +301,9 @@ def unposed_error(sample, unposed_verts, bind_joints) -> float:
 def simulate(attempts: list[dict], rules, candidates) -> dict:
     """What the self-check stage hands over under ``rules``, from every attempt's recorded checks
     (``attempts``: as :func:`rig_rows` records them, the pre-repair first rig first): the first rig,
-    then ``candidates`` in order while none is good, the best score kept."""
+    then ``candidates`` in order while none is good (each where :func:`candidate_applies` to the first
+    rig's checks), the best score kept."""
+    from autorig.selfcheck.stage import candidate_applies
     from autorig.selfcheck.verdict import judge
 
     by = {a["name"]: a for a in attempts}
@@ -310,7 +312,7 @@ def simulate(attempts: list[dict], rules, candidates) -> dict:
     tried = ["first"]
     if vb.verdict != "good":
         for name in candidates:
-            if name not in by:
+            if name not in by or not candidate_applies(name, first["checks"]):
                 continue
             tried.append(name)
             v = judge(by[name]["checks"], rules)

@@ -290,6 +290,24 @@ def test_second_try_fixes_a_swapped_leg_chain():
     assert any(w.startswith(f"self-check: the rig is {first_only.verdict}") for w in first_only.warnings)
 
 
+def test_side_hypotheses_are_tried_only_on_evidence_against_the_sides():
+    """A rig torn by its weights (sides right) gets no side swaps from the second try; the swapped
+    leg chain above, whose side_flips flag it, does."""
+    from autorig.selfcheck.stage import candidate_applies
+
+    char, _ = lbs_posed(ARMS_DOWN)
+    models = ArmOnTorso(char)
+    res = _pipeline(models, second_try=True, repair_weights=False).run((char.verts, char.faces), up_axis="Y")
+    sc = res.selfcheck
+    assert sc.first.verdict.verdict != "good" and sc.first.checks.side_flips < 1.5
+    assert not any(a["name"].startswith("swap_") for a in sc.attempts)
+    assert candidate_applies("swap_both", {"side_flips": 2.0}) and not candidate_applies("swap_both", {"side_flips": 1.0})
+    assert candidate_applies("half_turn", {"facing_agreement": 0.3})
+    assert not candidate_applies("half_turn", {"facing_agreement": 0.99})
+    assert not candidate_applies("half_turn", {"facing_agreement": float("nan")})
+    assert candidate_applies("views_plain", {"side_flips": 0.0, "facing_agreement": 0.99})
+
+
 def test_calibration_fit_separates_what_a_check_separates():
     """scripts/calibrate_selfcheck.py's knot fit on rigs whose badness one check shows."""
     import importlib.util

@@ -12,9 +12,10 @@ pipeline's stage outputs, and touches none of the stages before it:
 3. **second try** (``Pipeline(second_try=True)``, ``autorig rig --second-try``; off by default, as on
    validation it made more rigs worse than better: docs/selfcheck.md) when the verdict is not
    ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
-   same way; the best score wins, and a candidate replaces the first rig only if it scores
-   strictly higher (higher by the checks: on validation that still made some rigs worse by the
-   unposed-mesh error). It stops at the first ``good`` candidate.
+   same way (the side hypotheses only where the first rig's checks point at its sides:
+   :func:`candidate_applies`); the best score wins, and a candidate replaces the first rig only if
+   it scores strictly higher (higher by the checks: on validation that still made some rigs worse
+   by the unposed-mesh error). It stops at the first ``good`` candidate.
 """
 from __future__ import annotations
 
@@ -48,9 +49,30 @@ REPAIR_GROW = 1
 #: every candidate the second try knows (:meth:`SelfCheckStage.candidate`), cheapest first
 ALL_CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "half_turn",
                   "template_fit")
-#: the pipeline's default: all but the template fit, which costs ten times the others (a 96^3 SDF
-#: and a medial-axis fit: 13-14 s against 0.5-1.5 s for one candidate on the loaded 2-core machine)
-CANDIDATES = ALL_CANDIDATES[:-1]
+#: the pipeline's default. Not the template fit, which costs ten times the others (a 96^3 SDF and a
+#: medial-axis fit: 13-14 s against 0.5-1.5 s for one candidate on the loaded 2-core machine), nor
+#: ``ik``: its rigs unpose as cleanly by the checks but are worse by the unposed-mesh error (on
+#: validation the mean handed over 0.0855 H without it, 0.0881 H with it)
+CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "views_plain", "views_mirrored", "half_turn")
+#: A rig with its sides named the wrong way round unposes as cleanly as the right one, so the checks
+#: cannot rank the side hypotheses against it: tried ungated they won 22 of 152 validation rigs and made
+#: most of them worse. So they are tried only where the first rig's own checks point at its sides: the
+#: limb swaps when ``side_flips`` reaches this (the rules' check knot: two limbs whose heatmap sides
+#: disagree with the skeleton's), ...
+SWAP_MIN_SIDE_FLIPS = 1.5
+#: ... and the half turn when FacingNet's views agree less than this (good rigs have a median near
+#: 0.99). Chosen on validation (docs/selfcheck.md, "The second try").
+HALF_TURN_MAX_AGREEMENT = 0.8
+
+
+def candidate_applies(name: str, checks: dict) -> bool:
+    """Whether the second try builds candidate ``name`` for a first rig with these check values
+    (:meth:`RigChecks.values`): the side hypotheses only with evidence against the first rig's sides."""
+    if name.startswith("swap_"):
+        return float(checks.get("side_flips", 0.0)) >= SWAP_MIN_SIDE_FLIPS
+    if name == "half_turn":
+        return float(checks.get("facing_agreement", 1.0)) < HALF_TURN_MAX_AGREEMENT
+    return True
 
 
 @dataclass
@@ -265,7 +287,10 @@ class SelfCheckStage:
         best, attempts = first, [first.summary()]
         self.tried = [first_record, first]
         if self.pipe.second_try and (first.verdict.verdict != "good" or self.try_all):
+            first_values = first.checks.values()
             for name in self.pipe.second_try_candidates:
+                if not (self.try_all or candidate_applies(name, first_values)):
+                    continue
                 t1 = time.perf_counter()
                 cand = self.candidate(name, first)
                 if cand is None:
