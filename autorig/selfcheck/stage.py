@@ -39,13 +39,15 @@ from autorig.skeleton import JOINT_NAMES, NUM_JOINTS
 #: an unposed mesh; a correct rig of a marching-cubes mesh posed at the knees and elbows reaches
 #: ~0.4% from its creases opening, and is left alone)
 REPAIR_MIN_SHARE = 0.005
-#: at most this many repair rounds per rig (each re-solves what the previous one left torn)
-REPAIR_ROUNDS = 3
+#: at most this many repair rounds per rig (each re-solves what the previous one left torn; a rig
+#: stops at the first round that does not help)
+REPAIR_ROUNDS = 6
 #: rings of neighbours the k-th repair round (from 0) adds to the flung vertices: REPAIR_GROW * k
 #: (:func:`autorig.selfcheck.repair.repair_weights`). A first round re-solves the flung vertices
-#: alone; chosen on validation: poses left with > 0.5% of faces stretched 8 -> 2 of 76 for 1 ring
-#: a round, 2 for 2 rings (docs/selfcheck.md)
-REPAIR_GROW = 1
+#: alone. Chosen with REPAIR_ROUNDS on validation (the 79 of 152 rigs the repair touches, release
+#: ``more``): rigs left with > 0.5% of faces stretched 8 for 3 rounds of 1 ring, 3 for 6 rounds of 2
+#: (and for 8 of 2), 2 for 6 of 3, which made two rigs worse by > 0.01 H against one (docs/selfcheck.md)
+REPAIR_GROW = 2
 #: every candidate the second try knows (:meth:`SelfCheckStage.candidate`), cheapest first
 ALL_CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "half_turn",
                   "template_fit")
