@@ -76,9 +76,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help=f"exit {STRICT_EXIT} when the self-check's verdict is failed (a batch: exit 1 when any is); "
                         "the rig is still written")
     p.add_argument("--second-try", action="store_true",
-                   help="when the self-check does not find the rig good, also try other rigs (sides swapped, "
-                        "swing IK) and keep the best-scoring; off by default: on validation it made rigs worse "
-                        "(docs/selfcheck.md)")
+                   help="when the self-check does not find the rig good, also try other rigs (one test-time "
+                        "view's joints; sides swapped or the body half-turned where the checks point at the "
+                        "sides) and keep the best-scoring; off by default: on validation it flags fewer bad "
+                        "rigs (docs/selfcheck.md)")
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
     p.add_argument("--title", default=None, help="title of preview.png (default: the input file name)")
     p.add_argument("--joints", default=None, metavar="JSON",

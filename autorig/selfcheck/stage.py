@@ -57,10 +57,10 @@ ALL_CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "v
 #: validation the mean handed over 0.0855 H without it, 0.0881 H with it)
 CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "views_plain", "views_mirrored", "half_turn")
 #: A rig with its sides named the wrong way round unposes as cleanly as the right one, so the checks
-#: cannot rank the side hypotheses against it: tried ungated they won 22 of 152 validation rigs and made
-#: most of them worse. So they are tried only where the first rig's own checks point at its sides: the
-#: limb swaps when ``side_flips`` reaches this (the rules' check knot: two limbs whose heatmap sides
-#: disagree with the skeleton's), ...
+#: cannot rank the side hypotheses against it: tried ungated they won 23 of 152 validation rigs and,
+#: with the other candidates, made 8 good rigs bad. So they are tried only where the first rig's own
+#: checks point at its sides: the limb swaps when ``side_flips`` reaches this (the rules' check knot:
+#: limbs whose sides disagree with the rest of the body), ...
 SWAP_MIN_SIDE_FLIPS = 1.5
 #: ... and the half turn when FacingNet's views agree less than this (good rigs have a median near
 #: 0.99). Chosen on validation (docs/selfcheck.md, "The second try").
