@@ -217,3 +217,21 @@ def test_ours_and_ours_ik_through_the_pipeline(synth_dataset):
     R, bind = swing_ik(pred.joints)
     back = np.asarray(lbs(pred.unposed_verts, pred.weights22, lbs_matrices(R, pred.joints, bind)))
     np.testing.assert_allclose(back, s.verts, atol=1e-6)
+
+
+def test_pairs_collapsed_is_broken_down_by_pair(synth_dataset):
+    """score(): each pair's own column says which pair a pose collapsed; pairs_collapsed is their any."""
+    from autorig.evaluate import runner
+    from autorig.skeleton import JOINT_INDEX
+
+    s = next(iter(runner.iter_samples(synth_dataset, limit=1)))
+    tol = np.full(22, 0.05 * s.height)
+    met, _ = runner.score(s, runner.Prediction(s.joints.copy()), tol)
+    assert met["pairs_collapsed"] == 0.0 and all(met[k] == 0.0 for k in runner.PAIR_COLLAPSE_KEYS)
+    pred = s.joints.copy()
+    a, b = JOINT_INDEX["LeftUpLeg"], JOINT_INDEX["RightUpLeg"]
+    pred[a] = pred[b] = (s.joints[a] + s.joints[b]) / 2     # both hips on the midline
+    met, _ = runner.score(s, runner.Prediction(pred), tol)
+    assert met["pairs_collapsed"] == 1.0
+    assert {k: met[k] for k in runner.PAIR_COLLAPSE_KEYS} == {
+        "collapsed_Shoulder": 0.0, "collapsed_UpLeg": 1.0, "collapsed_Foot": 0.0, "collapsed_Hand": 0.0}

@@ -531,9 +531,12 @@ class ExternalMethod(Method):
 # Scoring
 # --------------------------------------------------------------------------------------
 
+#: per pair of :data:`autorig.evaluate.metrics.COLLAPSE_PAIRS`: 1 where the pose has it collapsed (the
+#: breakdown of ``pairs_collapsed``; NaN where the pair is not scored)
+PAIR_COLLAPSE_KEYS = tuple(f"collapsed_{sk.JOINT_NAMES[a][4:]}" for a, _ in M.COLLAPSE_PAIRS)
 METRIC_KEYS = ("mpjpe", "far_joints", "mirrored_joints", "pairs_collapsed", "s_emd", "iou", "precision", "recall", "cd_j2j", "cd_j2b", "cd_b2b",
                "skin_precision", "skin_recall", "skin_l1", "skin_dist_avg", "skin_dist_max",
-               "unposed_error", "repose_error", "rot_err", "rot_err_nonleaf")
+               "unposed_error", "repose_error", "rot_err", "rot_err_nonleaf") + PAIR_COLLAPSE_KEYS
 #: joints whose global rotation the posed joint positions constrain (leaves' are free)
 NON_LEAF = np.array([j for j in range(sk.NUM_JOINTS) if j not in sk.LEAVES])
 
@@ -565,7 +568,11 @@ def score(sample: Sample, pred: Prediction, tolerance: np.ndarray) -> tuple[dict
         full = np.asarray(pred.joints, np.float64)
         out["far_joints"], out["mirrored_joints"] = M.far_and_mirrored(full, sample.joints, h, valid)
         # 1 for a pose with any of its clavicles, hips, feet or hands collapsed: its mean is the share of poses
-        out["pairs_collapsed"] = float(M.collapsed_pairs(full, sample.joints, valid).any())
+        collapsed = M.collapsed_pairs(full, sample.joints, valid)
+        out["pairs_collapsed"] = float(collapsed.any())
+        for key, (a, b), c in zip(PAIR_COLLAPSE_KEYS, M.COLLAPSE_PAIRS, collapsed):
+            scored = valid[a] and valid[b] and np.linalg.norm(sample.joints[a] - sample.joints[b]) > 0
+            out[key] = float(c) if scored else math.nan
     else:
         r, c, cost = M.hungarian_match(P, gt)
         out["mpjpe"] = float(cost[r, c].mean() / h)
