@@ -9,9 +9,9 @@ pipeline's stage outputs, and touches none of the stages before it:
    :data:`REPAIR_MIN_SHARE` of the mesh; :mod:`autorig.selfcheck.repair`), unpose again, and keep
    the repaired rig only if fewer faces are stretched; up to :data:`REPAIR_ROUNDS` rounds, each
    re-solving :data:`REPAIR_GROW` more rings of neighbours around the flung vertices;
-3. **second try** (``Pipeline(second_try=True)``, ``autorig rig --second-try``; off by default, as on
-   validation it made more rigs worse than better: docs/selfcheck.md) when the verdict is not
-   ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
+3. **second try** (``Pipeline(second_try=True)``, ``autorig rig --second-try``; off by default, as
+   on validation it lowers the share of bad rigs the verdict flags: docs/selfcheck.md) when the
+   verdict is not ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
    same way (the side hypotheses only where the first rig's checks point at its sides:
    :func:`candidate_applies`); the best score wins, and a candidate replaces the first rig only if
    it scores strictly higher (higher by the checks: on validation that still made some rigs worse
