@@ -218,6 +218,19 @@ COLLAPSE_PAIRS: tuple[tuple[int, int], ...] = tuple((sk.JOINT_INDEX["Left" + n],
                                                    for n in ("Shoulder", "UpLeg", "Foot", "Hand"))
 
 
+def scored_pairs(gt: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """Which of :data:`COLLAPSE_PAIRS` can be scored: both joints scored and apart in the truth.
+
+    Args:
+        gt: (22, 3) true joints; valid: (22,) bool, joints to score.
+    Returns:
+        (4,) bool.
+    """
+    gt = np.asarray(gt, float)
+    keep = np.ones(len(gt), bool) if valid is None else np.asarray(valid, bool)
+    return np.array([bool(keep[a] and keep[b] and np.linalg.norm(gt[a] - gt[b]) > 0) for a, b in COLLAPSE_PAIRS])
+
+
 def collapsed_pairs(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None = None,
                     ratio: float = 0.5) -> np.ndarray:
     """Which of :data:`COLLAPSE_PAIRS` the prediction collapses: its two joints closer than ``ratio``
@@ -230,12 +243,10 @@ def collapsed_pairs(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray | None =
         (4,) bool, False for pairs not scored.
     """
     pred, gt = np.asarray(pred, float), np.asarray(gt, float)
-    keep = np.ones(len(gt), bool) if valid is None else np.asarray(valid, bool)
     out = np.zeros(len(COLLAPSE_PAIRS), bool)
-    for i, (a, b) in enumerate(COLLAPSE_PAIRS):
-        true = np.linalg.norm(gt[a] - gt[b])
-        if keep[a] and keep[b] and true > 0:
-            out[i] = np.linalg.norm(pred[a] - pred[b]) < ratio * true
+    for i, ((a, b), scored) in enumerate(zip(COLLAPSE_PAIRS, scored_pairs(gt, valid))):
+        if scored:
+            out[i] = np.linalg.norm(pred[a] - pred[b]) < ratio * np.linalg.norm(gt[a] - gt[b])
     return out
 
 

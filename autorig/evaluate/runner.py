@@ -570,8 +570,7 @@ def score(sample: Sample, pred: Prediction, tolerance: np.ndarray) -> tuple[dict
         # 1 for a pose with any of its clavicles, hips, feet or hands collapsed: its mean is the share of poses
         collapsed = M.collapsed_pairs(full, sample.joints, valid)
         out["pairs_collapsed"] = float(collapsed.any())
-        for key, (a, b), c in zip(PAIR_COLLAPSE_KEYS, M.COLLAPSE_PAIRS, collapsed):
-            scored = valid[a] and valid[b] and np.linalg.norm(sample.joints[a] - sample.joints[b]) > 0
+        for key, c, scored in zip(PAIR_COLLAPSE_KEYS, collapsed, M.scored_pairs(sample.joints, valid)):
             out[key] = float(c) if scored else math.nan
     else:
         r, c, cost = M.hungarian_match(P, gt)
