@@ -149,6 +149,39 @@ def test_skin_outliers_and_view_agreement():
     assert agree[J["LeftHand"]] == 0.5 and agree[J["LeftFoot"]] == 1.0 and agree[J["Hips"]] == 1.0
 
 
+
+@settings(max_examples=15, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(0.1, 10.0), st.floats(-5.0, 5.0))
+def test_unposed_asymmetry_sees_a_limb_without_its_mirror_partner_in_any_frame(angle, scale, shift):
+    from scipy.spatial.transform import Rotation
+
+    c = humanoid("tpose", n=1500)
+    v, j = np.asarray(c.verts, dtype=np.float64), np.asarray(c.bind_joints, dtype=np.float64)
+    one_arm, _ = lbs_posed({"LeftArm": (0, 0, -60)}, n=1500)       # unposed with one arm left down
+    both_arms, _ = lbs_posed({"LeftArm": (0, 0, -60), "RightArm": (0, 0, 60)}, n=1500)
+    R = Rotation.from_rotvec([0.3 * angle, angle, -0.5 * angle]).as_matrix()
+
+    def asym(verts):  # the check in a rotated, scaled, shifted frame: lengths are divided by the extent
+        w, k = scale * np.asarray(verts) @ R.T + shift, scale * j @ R.T + shift
+        return C.unposed_asymmetry(w, k, np.ptp(w, axis=0).max())
+
+    sym = asym(v)
+    assert sym < 0.002                                               # the T-pose is its own mirror image
+    assert asym(one_arm.verts) > 10 * sym + 0.01
+    assert asym(both_arms.verts) < 0.002                             # both arms down: still symmetric
+    assert asym(v + np.array([0.05, 0.0, 0.0]) * np.ptp(v[:, 1])) > 0.02   # the skeleton off the mesh's middle
+
+
+def test_unposed_asymmetry_does_not_grow_on_a_low_poly_mesh():
+    import fast_simplification
+
+    c = humanoid("tpose", n=3000)
+    v, j = np.asarray(c.verts, dtype=np.float64), np.asarray(c.bind_joints, dtype=np.float64)
+    lv, _ = fast_simplification.simplify(v.astype(np.float32), np.asarray(c.faces, np.int32), 0.9)
+    assert len(lv) < 0.2 * len(v)
+    assert C.unposed_asymmetry(lv, j, np.ptp(v, axis=0).max()) < 0.002
+    assert np.isnan(C.unposed_asymmetry(v, np.zeros_like(j), 1.0))   # no left-right axis
+
 def test_bind_angles_see_a_leg_on_the_wrong_side():
     from autorig.baselines.template_fit import TEMPLATE_T_POSE
 

@@ -58,6 +58,7 @@ class RigChecks:
     min_confidence: float = float("nan")
     mean_confidence: float = float("nan")
     facing_agreement: float = float("nan")
+    unposed_asymmetry: float = float("nan")
     confidence: list = field(default_factory=list)
 
     def values(self) -> dict[str, float]:
@@ -313,6 +314,49 @@ def facing_agreement(facing: np.ndarray, posed_joints: np.ndarray) -> float:
     return float(np.linalg.norm(f))
 
 
+#: the left-right axis of a bind skeleton: these pairs' left-minus-right vectors, summed
+_MIRROR_PAIRS = tuple((_J["Left" + n], _J["Right" + n]) for n in ("UpLeg", "Shoulder", "Arm"))
+
+
+def unposed_asymmetry(unposed_verts: np.ndarray, bind_joints: np.ndarray, scale: float,
+                      max_points: int = 2000) -> float:
+    """How far the unposed mesh is from its own mirror image across the bind skeleton's midplane:
+    the mean distance from a mirrored vertex to the nearest unposed vertex beyond the vertex's own
+    spacing, over ``scale``.
+
+    Why it tells a bad rig: a character's true T-pose is close to left-right symmetric about its
+    skeleton (props and hair aside), and a correct rig lands there. A limb left bent, twisted or
+    flung by wrong joints or weights, or a skeleton off the mesh's middle, shows as mesh with no
+    mirror partner, whatever the input pose was. The midplane passes through the joints' mean,
+    across the left-right axis of the hips, clavicles and upper arms.
+
+    Args:
+        unposed_verts: (V, 3); bind_joints: (22, 3) in the same frame.
+        scale: length the distance is divided by (the input's largest extent).
+        max_points: vertices queried (evenly spaced in index order, for a cost flat in V).
+    Returns:
+        float >= 0; NaN when the skeleton gives no left-right axis.
+    """
+    from scipy.spatial import cKDTree
+
+    v = np.asarray(unposed_verts, dtype=np.float64)
+    j = np.asarray(bind_joints, dtype=np.float64)
+    axis = sum(j[a] - j[b] for a, b in _MIRROR_PAIRS)
+    n = np.linalg.norm(axis)
+    if n < 1e-12 or len(v) == 0 or not np.isfinite(v).all():
+        return float("nan")
+    axis = axis / n
+    centre = j.mean(axis=0)
+    q = v[np.unique(np.linspace(0, len(v) - 1, min(max_points, len(v))).astype(np.int64))]
+    mirrored = q - 2.0 * ((q - centre) @ axis)[:, None] * axis
+    tree = cKDTree(v)
+    dist, _ = tree.query(mirrored, k=1)
+    # a mirror partner is only as near as the mesh is dense: count the distance beyond the
+    # vertex's own spacing (its nearest other vertex), so a low-poly mesh is not called asymmetric
+    spacing = tree.query(q, k=2)[0][:, 1]
+    return float(np.maximum(dist - spacing, 0.0).mean() / max(scale, 1e-12))
+
+
 def compute_checks(rest_verts: np.ndarray, unposed_verts: np.ndarray, faces: np.ndarray, edges: np.ndarray,
                    weights: np.ndarray, posed_joints: np.ndarray, bind_joints: np.ndarray,
                    sdf_at_joints: np.ndarray, outside_tolerance: float, peak: np.ndarray | None = None,
@@ -354,5 +398,6 @@ def compute_checks(rest_verts: np.ndarray, unposed_verts: np.ndarray, faces: np.
         min_confidence=float(conf.min()),
         mean_confidence=float(conf.mean()),
         facing_agreement=float("nan") if facing is None else facing_agreement(facing, posed_joints),
+        unposed_asymmetry=unposed_asymmetry(unposed_verts, bind_joints, scale),
         confidence=[float(c) for c in conf],
     )
