@@ -219,6 +219,32 @@ def test_ours_and_ours_ik_through_the_pipeline(synth_dataset):
     np.testing.assert_allclose(back, s.verts, atol=1e-6)
 
 
+
+def test_error_attribution_methods_replace_one_network_each_by_the_truth(synth_dataset):
+    """true_joints keeps the true joints exactly (JointNet out of the chain); true_joints_rotations
+    also the true rotations, so what is left of its unposing error is the skin weights': with the
+    true weights the same unposing is exact."""
+    from _rig_helpers import tiny_weights
+
+    from autorig.evaluate import runner
+    from autorig.geometry.kinematics import lbs, lbs_matrices
+
+    s = next(iter(runner.iter_samples(synth_dataset, limit=1)))
+    tol = np.full(22, 0.05 * s.height)
+    w = str(tiny_weights())
+    tj = runner.make_method("true_joints", weights=w).predict(s)
+    np.testing.assert_allclose(tj.joints, s.joints, atol=1e-9)
+    met, _ = runner.score(s, tj, tol)
+    assert met["mpjpe"] < 1e-9 and np.isfinite(met["unposed_error"]) and met["rot_err"] > 0.1   # RotNet's own
+    tr = runner.make_method("true_joints_rotations", weights=w).predict(s)
+    met, _ = runner.score(s, tr, tol)
+    assert met["mpjpe"] < 1e-9 and met["rot_err"] < 1e-6
+    # its unposed mesh re-poses into the input through the same weights and true rotations
+    back = np.asarray(lbs(tr.unposed_verts, tr.weights22, lbs_matrices(s.rotations, s.joints, tr.bind_joints)))
+    np.testing.assert_allclose(back, s.verts, atol=1e-6)
+    gt = runner.make_method("gt_joints").predict(s)
+    assert runner.score(s, gt, tol)[0]["unposed_error"] < 1e-6 < met["unposed_error"]
+
 def test_pairs_collapsed_is_broken_down_by_pair(synth_dataset):
     """score(): each pair's own column says which pair a pose collapsed; pairs_collapsed is their any."""
     from autorig.evaluate import runner

@@ -18,6 +18,12 @@ A sample's id is ``{character}_{pose:03d}``.
   the same swing IK;
 * ``gt_joints``: the ground truth itself (GT joints, weights and rotations; unposed by
   exact inverse LBS) -- a sanity check: every error must be 0;
+* ``true_joints``, ``true_joints_rotations``: error attribution along the method. The
+  pipeline with the true posed joints given (all 22, so JointNet is not run; RotNet, SkinNet,
+  the unposing and the self-check's repair as in ``ours``), then also the true rotations in
+  place of RotNet's (the mesh unposed by inverse LBS with the true rotations and SkinNet's
+  weights). ``ours`` -> ``true_joints`` is what JointNet's errors cost, ``true_joints`` ->
+  ``true_joints_rotations`` RotNet's, and what is left SkinNet's;
 * ``NAME=DIR`` externals (:class:`ExternalMethod`): predictions of other programs, one
   file per sample, found as (first match wins):
 
@@ -415,9 +421,42 @@ class OursIKMethod(OursMethod):
                           warnings=list(getattr(res, "warnings", [])))
 
 
+class TrueJointsMethod(OursMethod):
+    """The pipeline with the true posed joints given: what is left when JointNet is perfect."""
+
+    name = "true_joints"
+
+    def _run(self, sample: Sample):
+        from autorig.io.joints_file import GivenJoints
+
+        given = GivenJoints({n: np.asarray(sample.joints[i], np.float64) for i, n in enumerate(sk.JOINT_NAMES)},
+                            source="ground truth")
+        res = self.pipe.run((sample.verts, sample.faces), up_axis="Y", given_joints=given)
+        return res, np.asarray(res.posed_joints, np.float64)
+
+
+class TrueJointsRotationsMethod(TrueJointsMethod):
+    """True joints and true rotations, SkinNet's weights: what is left when JointNet and RotNet
+    are perfect."""
+
+    name = "true_joints_rotations"
+
+    def predict(self, sample: Sample) -> Prediction:
+        from autorig.geometry.kinematics import bind_joints_from_pose, inverse_lbs, lbs_matrices
+
+        res, _ = self._run(sample)
+        w = np.asarray(res.weights, np.float64)
+        bind = np.asarray(bind_joints_from_pose(sample.joints, sample.rotations, list(sk.PARENTS)))
+        un = np.asarray(inverse_lbs(sample.verts, w, lbs_matrices(sample.rotations, sample.joints, bind)))
+        return Prediction(sample.joints.copy(), weights22=w, bind_joints=bind, unposed_verts=un,
+                          global_rot=sample.rotations.copy(), warnings=list(getattr(res, "warnings", [])))
+
+
 METHODS: dict[str, Callable[..., Method]] = {
     "ours": OursMethod,
     "ours_ik": OursIKMethod,
+    "true_joints": TrueJointsMethod,
+    "true_joints_rotations": TrueJointsRotationsMethod,
     "template_fit": TemplateFitMethod,
     "gt_joints": GTJointsMethod,
 }
@@ -426,7 +465,7 @@ METHODS: dict[str, Callable[..., Method]] = {
 def make_method(name: str, weights: str | None = None, device: str = "cpu") -> Method:
     if name not in METHODS:
         raise InputError(f"unknown method {name!r}; choose from {', '.join(METHODS)} or use --external NAME=DIR")
-    if name in ("ours", "ours_ik"):
+    if name in ("ours", "ours_ik", "true_joints", "true_joints_rotations"):
         return METHODS[name](weights=weights, device=device)
     return METHODS[name]()
 
