@@ -7,6 +7,7 @@ threads: null           # torch.set_num_threads (null: torch's default)
 out_dir: runs/skinnet
 data:
   root: datasets/cpu
+  extra_train_roots: []  # more training shards: other dataset folders whose train split is added (e.g. configs/data/cpu_real_extra.yaml)
   train_split: train
   val_split: val
   max_shards: null

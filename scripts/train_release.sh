@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped weights, in thirteen stages; every step resumes after a kill (re-run the
+# The recipe of the shipped weights, in fourteen stages; every step resumes after a kill (re-run the
 # script: the builds skip finished shards, the trainers continue from last.pt).
 #
 #   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
@@ -56,14 +56,18 @@
 #      sets, RotNet on that JointNet's predictions, JointNet one more epoch, exported with the kept SkinNet
 #      to RUNS/extra/export.
 #  13. more: a second draw of it (the same file, seed 2028), FacingNet and JointNet fine-tuned from stage 12's on all
-#      three training sets, exported with stage 12's RotNet and the kept SkinNet to RUNS/more/export: the shipped weights
+#      three training sets, exported with stage 12's RotNet and the kept SkinNet to RUNS/more/export
 #      (docs/releases/more.md).
+#  14. draws_skin: SkinNet fine-tuned one epoch from the kept one on cpu_all and three draws of the real training
+#      characters (a third draw at seed 2029), half of cpu_all's samples from stage sides' predicted joints,
+#      exported with stage 13's other networks to RUNS/draws_skin/export: the shipped weights
+#      (docs/releases/draws_skin.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
-#                sides_skin, facing, jitter, extra and more only when named); BASE_WEIGHTS=DIR with
+#                sides_skin, facing, jitter, extra, more and draws_skin only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -450,4 +454,28 @@ if [[ " $STAGES " == *" more "* ]]; then
   [ -f "$R13/jointnet/tuned.pt" ] || cp "$R13/jointnet/last.pt" "$R13/jointnet/tuned.pt"
   python scripts/export_weights.py --jointnet "$R13/jointnet/tuned.pt" --rotnet "$R12/rotnet/best.pt" \
     --skinnet "$R8/init/skinnet.pt" --facingnet "$R13/facingnet/last.pt" --rotnet-views 4 --out "$R13/export"
+fi
+
+if [[ " $STAGES " == *" draws_skin "* ]]; then
+  # 14. draws_skin: SkinNet fine-tuned one epoch from the kept one (stage cross's, RUN/sides/init) on cpu_all's
+  #     training split plus three draws of the real training characters (cpu_real_extra.yaml at seeds 2027,
+  #     2028, 2029); on cpu_all's shards half of the time from the bone distances of stage sides' predicted
+  #     joints (stage sides_skin's features), validated on them too; exported with stage more's other networks
+  R8=${SIDES_RUNS:-$RUNS/sides}
+  R13=${MORE_RUNS:-$RUNS/more}
+  R14="$RUNS/draws_skin"
+  DATA="$ROOT/cpu_all"
+  EXTRA="$ROOT/cpu_real_extra"
+  EXTRA2="$ROOT/cpu_real_extra2"
+  EXTRA3="$ROOT/cpu_real_extra3"
+  real_draw "$EXTRA"
+  real_draw "$EXTRA2" seed=2028 name=cpu_real_extra2
+  real_draw "$EXTRA3" seed=2029 name=cpu_real_extra3
+  python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R14/skinnet") \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA2,$EXTRA3]" out_dir="$R14/skinnet" threads="$THREADS" \
+    train.epochs=1 train.lr=1.5e-3 train.init_from="$R8/init/skinnet.pt" train.val_every_steps=500 \
+    augment.predicted_features="$R8/features_train" augment.prediction_prob=0.5 \
+    augment.val_predicted_features="$R8/features_val" train.best_metric=valpf/kind_mean/l1
+  python scripts/export_weights.py --jointnet "$R13/export/jointnet.pt" --rotnet "$R13/export/rotnet.pt" \
+    --skinnet "$R14/skinnet/best.pt" --facingnet "$R13/export/facingnet.pt" --out "$R14/export"
 fi

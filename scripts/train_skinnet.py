@@ -86,13 +86,16 @@ def main(argv=None) -> int:
             ac[f"{key}_provenance"] = json.loads((Path(ac[key]) / "provenance.json").read_text())
 
     # ------------------------------------------------------------------ data
-    train_shards = list_shards(dc["root"], dc["train_split"])[: dc.get("max_shards")]
+    train_shards = common.train_shards(dc)
     val_shards = list_shards(dc["root"], dc["val_split"])[: dc.get("max_shards")]
     common_kw = dict(knn=mc["knn"], tau=mc["tau"], seed=cfg["seed"], max_poses=dc.get("max_poses"))
+    # augment.predicted_features were made on data.root's training split: the extra roots' shards
+    # (other poses of the same characters, under the same names) train on the true joints' features only
     train_ds = SkinNetDataset(train_shards, augment=ac["enabled"], flip_prob=ac["flip_prob"], yaw=ac["yaw"],
                               perturb_prob=ac["perturb_prob"], perturb_std=ac["perturb_std"],
                               predicted_features=ac.get("predicted_features"),
-                              prediction_prob=float(ac.get("prediction_prob", 0.5)), **common_kw)
+                              prediction_prob=float(ac.get("prediction_prob", 0.5)),
+                              predicted_shards=list_shards(dc["root"], dc["train_split"]), **common_kw)
     val_ds = SkinNetDataset(val_shards, augment=False, **common_kw)
     val_sets = [("val", val_ds)]
     if float(ac.get("val_perturb_std", 0.0)) > 0:
@@ -127,7 +130,7 @@ def main(argv=None) -> int:
             step, start_epoch, epoch_step, best = st["step"], st["epoch"], st["epoch_step"], st["best_metric"]
             if rt.is_main:
                 print(f"resumed from {out_dir / 'last.pt'} at step {step} (epoch {start_epoch}, +{epoch_step} steps)")
-                for w in common.resume_warnings(st, len(train_ds), dc["root"]):
+                for w in common.resume_warnings(st, len(train_ds), common.train_roots(dc)):
                     print(f"warning: {w}")
     if step == 0 and tc.get("init_from"):
         # fine-tuning: another run's weights, with a fresh optimiser and schedule
@@ -192,7 +195,7 @@ def main(argv=None) -> int:
             best = common.save_last_and_best(
                 out_dir, net="skinnet", model=model, opt=opt, sched=sched, scaler=scaler, step=step,
                 epoch=epoch + 1 if epoch_done else epoch, epoch_step=0 if epoch_done else epoch_step, cfg=cfg,
-                metric=val[tc["best_metric"]], best=best, metrics=val, data_root=dc["root"],
+                metric=val[tc["best_metric"]], best=best, metrics=val, data_root=common.train_roots(dc),
                 n_train=len(train_ds))
         if epoch_done:
             epoch, epoch_step = epoch + 1, 0

@@ -98,6 +98,11 @@ def test_skinnet_dataset_uses_the_predicted_joints_and_their_distances(synth, tm
     np.testing.assert_allclose(on[0]["x"], want, rtol=1e-6, atol=1e-6)
     assert np.abs(on[0]["x"] - gt[0]["x"]).max() > 0.01                 # the moved hand shows
     np.testing.assert_array_equal(on[0]["v_weights"], gt[0]["v_weights"])  # targets stay the truth
+    # only on the shards they were made on: another draw of the same characters keeps its own features
+    assert len(shards) > 1
+    part = SkinNetDataset(shards, predicted_features=out, prediction_prob=1.0, predicted_shards=shards[1:])
+    assert part.pred_bd[0] is None and all(b is not None for b in part.pred_bd[1:])
+    np.testing.assert_array_equal(part[0]["x"], gt[0]["x"])
     # a shard without features falls back to the stored ones; a missing folder is one clear error
     (out / f"{char}.npz").unlink()
     np.testing.assert_array_equal(SkinNetDataset(shards, predicted_features=out, prediction_prob=1.0)[0]["x"],

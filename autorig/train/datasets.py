@@ -373,9 +373,14 @@ class SkinNetDataset(_ShardDataset):
     def __init__(self, shards, knn: int = 8, tau: float = 0.02, seed: int = 0, augment: bool = False,
                  flip_prob: float = 0.5, yaw: bool = True, perturb_prob: float = 0.0, perturb_std: float = 0.02,
                  max_poses: int | None = None, predicted_features: str | Path | None = None,
-                 prediction_prob: float = 0.5):
+                 prediction_prob: float = 0.5, predicted_shards=None):
+        """``predicted_features``: ``scripts/predicted_features.py``'s folder (JointNet's joints and
+        the bone distances from them, per character) made on one dataset's split;
+        ``predicted_shards``: the shard paths it was made on (default: all). A further draw of the
+        same characters holds other poses under the same names, so its shards must not take them."""
         self.knn, self.tau = int(knn), float(tau)
         self._features = Path(predicted_features) if predicted_features else None
+        self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
         if self._features is not None and not self._features.is_dir():
             from autorig.errors import InputError
 
@@ -402,7 +407,8 @@ class SkinNetDataset(_ShardDataset):
         self.origin.append(d["grid_origin"][:P].astype(np.float64))
         self.vsize.append(d["voxel_size"][:P].astype(np.float64))
         pj = pb = None
-        if self._features is not None and "character" in d:
+        if (self._features is not None and "character" in d
+                and (self._predicted is None or Path(path).resolve() in self._predicted)):
             f = predicted_feature_path(self._features, str(d["character"]))
             if f.exists():
                 with np.load(f, allow_pickle=False) as z:
