@@ -59,8 +59,7 @@
 #      three training sets, exported with stage 12's RotNet and the kept SkinNet to RUNS/more/export
 #      (docs/releases/more.md).
 #  14. draws_skin: SkinNet fine-tuned one epoch from the kept one on cpu_all and three draws of the real training
-#      characters (a third draw at seed 2029), half of cpu_all's samples from stage sides' predicted joints,
-#      exported with stage 13's other networks to RUNS/draws_skin/export: the shipped weights
+#      characters (a third draw at seed 2029), on the true joints' bone distances, exported with stage 13's other networks to RUNS/draws_skin/export: the shipped weights
 #      (docs/releases/draws_skin.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
@@ -459,8 +458,9 @@ fi
 if [[ " $STAGES " == *" draws_skin "* ]]; then
   # 14. draws_skin: SkinNet fine-tuned one epoch from the kept one (stage cross's, RUN/sides/init) on cpu_all's
   #     training split plus three draws of the real training characters (cpu_real_extra.yaml at seeds 2027,
-  #     2028, 2029); on cpu_all's shards half of the time from the bone distances of stage sides' predicted
-  #     joints (stage sides_skin's features), validated on them too; exported with stage more's other networks
+  #     2028, 2029), on the true joints' bone distances; exported with stage more's other networks. (Half of
+  #     cpu_all's samples from stage sides_skin's predicted-joint features instead: the same unposed error as
+  #     the kept SkinNet on validation, so not used; docs/releases/draws_skin.md.)
   R8=${SIDES_RUNS:-$RUNS/sides}
   R13=${MORE_RUNS:-$RUNS/more}
   R14="$RUNS/draws_skin"
@@ -473,9 +473,7 @@ if [[ " $STAGES " == *" draws_skin "* ]]; then
   real_draw "$EXTRA3" seed=2029 name=cpu_real_extra3
   python scripts/train_skinnet.py --config configs/skinnet.yaml $(resume "$R14/skinnet") \
     data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA2,$EXTRA3]" out_dir="$R14/skinnet" threads="$THREADS" \
-    train.epochs=1 train.lr=1.5e-3 train.init_from="$R8/init/skinnet.pt" train.val_every_steps=500 \
-    augment.predicted_features="$R8/features_train" augment.prediction_prob=0.5 \
-    augment.val_predicted_features="$R8/features_val" train.best_metric=valpf/kind_mean/l1
+    train.epochs=1 train.lr=1.5e-3 train.init_from="$R8/init/skinnet.pt" train.val_every_steps=500
   python scripts/export_weights.py --jointnet "$R13/export/jointnet.pt" --rotnet "$R13/export/rotnet.pt" \
     --skinnet "$R14/skinnet/best.pt" --facingnet "$R13/export/facingnet.pt" --out "$R14/export"
 fi

@@ -6,7 +6,7 @@ is in the test split of ``configs/data/cpu_real.yaml`` too, the data the weights
 fine-tuned on), posed with 4 poses of the anatomical random sampler at the config's seed,
 from its test-split pose ids. Mocap is switched off (``HERMETIC_POSES``): the poses, and so
 the result, are the same on every machine, with or without ``../shared`` or Debian's BVH
-clips. Measured on exactly these poses with the shipped weights (stage ``more``, model card):
+clips. Measured on exactly these poses with the shipped weights (stage ``draws_skin``, whose JointNet is stage ``more``'s; model card):
 per pose 0.027, 0.031, 0.049, 0.048, mean 0.039 (stage ``jitter``: 0.036; ``sides``: 0.038; ``descent``: 0.035;
 ``base``: 0.049).
 Broken or untrained
