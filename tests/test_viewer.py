@@ -366,7 +366,14 @@ class _Browser:
     def wait_for(self, expr: str, timeout: float = 90.0):
         t0 = time.monotonic()
         while time.monotonic() - t0 < timeout:
-            v = self.js(expr)
+            try:
+                v = self.js(expr)
+            except RuntimeError as e:
+                # a poll in flight while the page reloads (the re-rig does) is answered with an error
+                # about the old document; the new one is polled next time round
+                if "navigated or closed" not in str(e) and "Cannot find context" not in str(e):
+                    raise
+                v = None
             if v:
                 return v
             time.sleep(0.2)
