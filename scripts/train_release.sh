@@ -59,8 +59,9 @@
 #      three training sets, exported with stage 12's RotNet and the kept SkinNet to RUNS/more/export
 #      (docs/releases/more.md).
 #  14. draws_skin: SkinNet fine-tuned one epoch from the kept one on cpu_all and three draws of the real training
-#      characters (a third draw at seed 2029), on the true joints' bone distances, exported with stage 13's other networks to RUNS/draws_skin/export: the shipped weights
-#      (docs/releases/draws_skin.md).
+#      characters (a third draw at seed 2029), on the true joints' bone distances, exported with stage 13's
+#      other networks (MORE_RUNS=DIR names stage 13's runs folder) to RUNS/draws_skin/export: the shipped
+#      weights (docs/releases/draws_skin.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
@@ -468,6 +469,7 @@ if [[ " $STAGES " == *" draws_skin "* ]]; then
   EXTRA="$ROOT/cpu_real_extra"
   EXTRA2="$ROOT/cpu_real_extra2"
   EXTRA3="$ROOT/cpu_real_extra3"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
   real_draw "$EXTRA"
   real_draw "$EXTRA2" seed=2028 name=cpu_real_extra2
   real_draw "$EXTRA3" seed=2029 name=cpu_real_extra3

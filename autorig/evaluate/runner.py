@@ -465,7 +465,7 @@ METHODS: dict[str, Callable[..., Method]] = {
 def make_method(name: str, weights: str | None = None, device: str = "cpu") -> Method:
     if name not in METHODS:
         raise InputError(f"unknown method {name!r}; choose from {', '.join(METHODS)} or use --external NAME=DIR")
-    if name in ("ours", "ours_ik", "true_joints", "true_joints_rotations"):
+    if issubclass(METHODS[name], OursMethod):  # the pipeline's methods: they need its weights
         return METHODS[name](weights=weights, device=device)
     return METHODS[name]()
 
