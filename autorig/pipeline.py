@@ -114,7 +114,7 @@ class Pipeline:
     def __init__(self, weights: str | Path | None = None, device: str = "cpu", max_vertices: int = 8000,
                  resolution: int | None = None, threads: int | None = None, overlap: bool = True,
                  reuse_mesh: bool = False, self_check: bool = True, repair_weights: bool = True,
-                 second_try: bool = False, second_try_candidates=None, selfcheck_rules=None):
+                 second_try: bool = True, second_try_candidates=None, selfcheck_rules=None):
         self.weights = weights
         self.self_check = bool(self_check)
         self.repair_weights = bool(repair_weights)

@@ -139,9 +139,9 @@ def main(argv=None) -> int:
     text = [f"# self-check calibration: {args.dataset or args.characters or args.rescore} split {args.split}", "",
             f"command: `python scripts/{Path(__file__).name} {' '.join(argv or sys.argv[1:])}`", "",
             table_md("first rig (before repair and second try)", c0, args.bad)]
-    runs = [("repair only (the default)", [])]
+    runs = [("repair only (`--no-second-try`)", [])]
     if cands:
-        runs.append((f"repair and second try ({','.join(cands)})", cands))
+        runs.append((f"repair and second try (the default; {','.join(cands)})", cands))
     for label, cs in runs:
         for r in rows:   # the rig handed over under these rules
             sim = simulate(attempts[r["id"]][1:], rules, cs)
@@ -300,28 +300,17 @@ def unposed_error(sample, unposed_verts, bind_joints) -> float:
 
 def simulate(attempts: list[dict], rules, candidates) -> dict:
     """What the self-check stage hands over under ``rules``, from every attempt's recorded checks
-    (``attempts``: as :func:`rig_rows` records them, the pre-repair first rig first): the first rig,
-    then ``candidates`` in order while none is good (each where :func:`candidate_applies` to the first
-    rig's checks), the best score kept."""
-    from autorig.selfcheck.stage import candidate_applies
+    (``attempts``: as :func:`rig_rows` records them, the pre-repair first rig first), by the stage's
+    own choice (:func:`autorig.selfcheck.stage.second_try`) among ``candidates``."""
+    from autorig.selfcheck.stage import second_try
     from autorig.selfcheck.verdict import judge
 
     by = {a["name"]: a for a in attempts}
     first = by["first"]
-    best, vb = first, judge(first["checks"], rules)
-    tried = ["first"]
-    if vb.verdict != "good":
-        for name in candidates:
-            if name not in by or not candidate_applies(name, first["checks"]):
-                continue
-            tried.append(name)
-            v = judge(by[name]["checks"], rules)
-            if v.score > vb.score + 1e-9:
-                best, vb = by[name], v
-            if vb.verdict == "good":
-                break
-    return {"attempt": best, "verdict": vb, "tried": tried,
-            "seconds": sum(by[n]["seconds"] for n in tried)}
+    pick = second_try(judge(first["checks"], rules), first["checks"], candidates,
+                      lambda n: judge(by[n]["checks"], rules) if n in by else None)
+    return {"attempt": by[pick.chosen], "verdict": pick.verdict, "tried": pick.tried,
+            "seconds": sum(by[n]["seconds"] for n in pick.tried)}
 
 
 def rig_rows(args, rules) -> list[dict]:

@@ -315,12 +315,61 @@ def test_second_try_fixes_a_swapped_leg_chain():
     sc = res.selfcheck
     assert sc.first.verdict.verdict != "good"
     assert any(r.startswith("side_flips=2") for r in sc.first.verdict.reasons)
-    assert sc.chosen == "swap_legs" and res.verdict == "good"
+    assert sc.chosen == "swap_legs"
     np.testing.assert_allclose(res.posed_joints, char.joints, atol=1e-9)
+    # the swapped-back rig passes every check, but a replaced rig is handed over as check at best
+    assert [a["verdict"] for a in sc.attempts if a["name"] == "swap_legs"] == ["good"]
+    assert res.verdict == "check" and sc.verdict.reasons == ["second_try=swap_legs"]
+    assert 0.2 < sc.verdict.score <= 0.5
     assert any("second try's 'swap_legs'" in w for w in res.warnings)
-    first_only = _pipeline(models).run((char.verts, char.faces), up_axis="Y")     # the default: no second try
+    default = _pipeline(models).run((char.verts, char.faces), up_axis="Y")      # the default tries again
+    assert default.selfcheck.chosen == "swap_legs"
+    first_only = _pipeline(models, second_try=False).run((char.verts, char.faces), up_axis="Y")
     assert first_only.verdict == sc.first.verdict.verdict and first_only.selfcheck.chosen == "first"
     assert any(w.startswith(f"self-check: the rig is {first_only.verdict}") for w in first_only.warnings)
+
+
+def test_second_try_choice_keeps_strictly_better_candidates_and_never_certifies_them():
+    """autorig.selfcheck.stage.second_try, the choice shared by the pipeline and the calibration."""
+    from autorig.selfcheck.stage import second_try
+    from autorig.selfcheck.verdict import Verdict
+
+    def V(score):
+        return Verdict("good" if score > 0.5 else "check" if score > 0.2 else "failed", score,
+                       [] if score > 0.5 else ["stretched_faces=0.1"])
+
+    asked = []
+
+    def verdict_of(scores):
+        def f(name):
+            asked.append(name)
+            return None if scores.get(name) is None else V(scores[name])
+        return f
+
+    sides_ok = {"side_flips": 0.0, "facing_agreement": 0.99}
+    names = ("swap_legs", "views_plain", "views_mirrored", "half_turn")
+    # a good first rig is kept as it is, nothing is built
+    pick = second_try(V(0.9), sides_ok, names, verdict_of({"views_plain": 1.0}))
+    assert (pick.chosen, pick.verdict.verdict, pick.tried, asked) == ("first", "good", ["first"], [])
+    # ungated candidates in order; the first good one stops the search, and is handed over as check
+    pick = second_try(V(0.1), sides_ok, names, verdict_of({"views_plain": 0.4, "views_mirrored": 0.8,
+                                                           "half_turn": 1.0}))
+    assert asked == ["views_plain", "views_mirrored"] and pick.tried == ["first", "views_plain", "views_mirrored"]
+    assert pick.chosen == "views_mirrored" and pick.verdict.verdict == "check"
+    assert pick.verdict.score == 0.5 and pick.verdict.reasons == ["second_try=views_mirrored"]
+    # a better candidate that is still failed stays failed, its own reasons after the candidate's name
+    asked.clear()
+    pick = second_try(V(0.05), sides_ok, names, verdict_of({"views_plain": 0.15, "views_mirrored": 0.1}))
+    assert pick.chosen == "views_plain" and pick.verdict.verdict == "failed"
+    assert pick.verdict.reasons == ["second_try=views_plain", "stretched_faces=0.1"]
+    # equal scores do not replace the first rig; a candidate without a rig is not tried
+    asked.clear()
+    pick = second_try(V(0.3), sides_ok, names, verdict_of({"views_plain": 0.3, "views_mirrored": None}))
+    assert pick.chosen == "first" and pick.verdict.score == 0.3 and pick.tried == ["first", "views_plain"]
+    # the side hypotheses only on evidence against the sides
+    asked.clear()
+    second_try(V(0.3), {"side_flips": 2.0, "facing_agreement": 0.5}, names, verdict_of({}))
+    assert asked == list(names)
 
 
 def test_side_hypotheses_are_tried_only_on_evidence_against_the_sides():

@@ -75,11 +75,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--strict", action="store_true",
                    help=f"exit {STRICT_EXIT} when the self-check's verdict is failed (a batch: exit 1 when any is); "
                         "the rig is still written")
-    p.add_argument("--second-try", action="store_true",
+    p.add_argument("--second-try", action=argparse.BooleanOptionalAction, default=True,
                    help="when the self-check does not find the rig good, also try other rigs (one test-time "
                         "view's joints; sides swapped or the body half-turned where the checks point at the "
-                        "sides) and keep the best-scoring; off by default: on validation it flags fewer bad "
-                        "rigs (docs/selfcheck.md)")
+                        "sides) and keep the best-scoring, handed over as check at best (on by default; "
+                        "--no-second-try: the first rig, repaired; docs/selfcheck.md)")
     p.add_argument("--no-preview", action="store_true", help="skip preview.png")
     p.add_argument("--title", default=None, help="title of preview.png (default: the input file name)")
     p.add_argument("--joints", default=None, metavar="JSON",
@@ -145,7 +145,7 @@ def run(args) -> int:
                                                 device=args.device, max_vertices=args.max_vertices,
                                                 weights=args.weights, resolution=args.resolution,
                                                 threads=thread_count(args), title=args.title, given_joints=given,
-                                                second_try=bool(getattr(args, "second_try", False)),
+                                                second_try=bool(getattr(args, "second_try", True)),
                                                 compress=getattr(args, "compress", None))
     except UsageError as e:
         print(f"autorig rig: error: {e}", file=sys.stderr)
@@ -193,7 +193,7 @@ def _run_batch(args, inputs: list[str], formats: list[str]) -> int:
     options = {"weights": args.weights, "device": args.device, "max_vertices": args.max_vertices,
                "resolution": args.resolution, "threads": worker_threads(args.jobs, args.threads),
                "formats": formats, "up_axis": args.up_axis, "title": args.title,
-               "second_try": bool(getattr(args, "second_try", False)),
+               "second_try": bool(getattr(args, "second_try", True)),
                "compress": getattr(args, "compress", None),
                # A worker per core leaves no core for a rig's helper thread (Pipeline.overlap).
                "overlap": args.jobs < (os.cpu_count() or 1)}

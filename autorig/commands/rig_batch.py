@@ -176,7 +176,7 @@ def init_worker(options: dict, child: bool = False) -> None:
 
     pipe = Pipeline(weights=options["weights"], device=options["device"], max_vertices=options["max_vertices"],
                     resolution=options["resolution"], threads=options["threads"],
-                    overlap=options.get("overlap", True), second_try=options.get("second_try", False))
+                    overlap=options.get("overlap", True), second_try=options.get("second_try", True))
     _WORKER.update(options=options, pipeline=pipe)
     try:
         _ = pipe.models  # networks load here, before the first mesh, not inside its timing

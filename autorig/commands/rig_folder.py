@@ -39,7 +39,7 @@ def thread_count(args) -> int:
 def rig_to_folder(input_path, outdir, formats=DEFAULT_FORMATS, up_axis=None, device="cpu", max_vertices=8000,
                   weights=None, resolution=None, pipeline=None, title: str | None = None,
                   extra_files: dict | None = None, threads: int | None = None, given_joints=None,
-                  write_dir=None, second_try: bool = False, compress: str | None = None):
+                  write_dir=None, second_try: bool = True, compress: str | None = None):
     """Run the pipeline and write the chosen outputs atomically into ``outdir``.
 
     ``extra_files`` maps more file names to ``writer(path)`` callables written in the

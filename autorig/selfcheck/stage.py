@@ -9,13 +9,13 @@ pipeline's stage outputs, and touches none of the stages before it:
    :data:`REPAIR_MIN_SHARE` of the mesh; :mod:`autorig.selfcheck.repair`), unpose again, and keep
    the repaired rig only if fewer faces are stretched; up to :data:`REPAIR_ROUNDS` rounds, each
    re-solving :data:`REPAIR_GROW` more rings of neighbours around the flung vertices;
-3. **second try** (``Pipeline(second_try=True)``, ``autorig rig --second-try``; off by default, as
-   on validation it lowers the share of bad rigs the verdict flags: docs/selfcheck.md) when the
-   verdict is not ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
+3. **second try** (on by default; ``Pipeline(second_try=False)``, ``autorig rig --no-second-try``
+   turn it off) when the verdict is not ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
    same way (the side hypotheses only where the first rig's checks point at its sides:
    :func:`candidate_applies`); the best score wins, and a candidate replaces the first rig only if
    it scores strictly higher (higher by the checks: on validation that still made some rigs worse
-   by the unposed-mesh error). It stops at the first ``good`` candidate.
+   by the unposed-mesh error). It stops at the first ``good`` candidate, and a rig it replaced is
+   handed over as ``check`` at best (:func:`second_try`).
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from autorig.selfcheck.checks import (
     compute_checks,
     joints_outside,
 )
-from autorig.selfcheck.verdict import Verdict, judge
+from autorig.selfcheck.verdict import GOOD_ABOVE, Verdict, judge
 from autorig.skeleton import JOINT_NAMES, NUM_JOINTS
 
 #: the repair runs when more than this share of faces is stretched > 4x (the issue's target for
@@ -286,28 +286,73 @@ class SelfCheckStage:
         # the first rig's own checks and verdict, before any repair, are kept for the report
         first_record = self.judge(first)
         first.seconds = first_record.seconds = time.perf_counter() - t0
-        best, attempts = first, [first.summary()]
         self.tried = [first_record, first]
-        if self.pipe.second_try and (first.verdict.verdict != "good" or self.try_all):
-            first_values = first.checks.values()
-            for name in self.pipe.second_try_candidates:
-                if not (self.try_all or candidate_applies(name, first_values)):
-                    continue
+        built: dict[str, Attempt] = {}
+
+        def attempt_of(name: str) -> Verdict | None:
+            if name not in built:
                 t1 = time.perf_counter()
                 cand = self.candidate(name, first)
                 if cand is None:
-                    continue
+                    return None
                 self.judge(cand)
                 cand.seconds = time.perf_counter() - t1
-                attempts.append(cand.summary())
+                built[name] = cand
                 self.tried.append(cand)
-                if self.try_all:
-                    continue
-                if cand.verdict.score > best.verdict.score + 1e-9:
-                    best = cand
-                if best.verdict.verdict == "good":
-                    break
-        return best, SelfCheck(best.verdict, best.checks, best.name, first_record, attempts)
+            return built[name].verdict
+
+        names = self.pipe.second_try_candidates if self.pipe.second_try else ()
+        if self.try_all:    # calibration: every candidate is built, whatever the first rig's checks
+            for name in names:
+                attempt_of(name)
+        pick = second_try(first.verdict, first.checks.values(), names, attempt_of)
+        best = first if pick.chosen == "first" else built[pick.chosen]
+        # each attempt with its own verdict; the one handed over is pick.verdict
+        attempts = [first.summary()] + [built[n].summary() for n in pick.tried[1:]]
+        return best, SelfCheck(pick.verdict, best.checks, best.name, first_record, attempts)
+
+
+@dataclass
+class SecondTryPick:
+    """What :func:`second_try` keeps: ``chosen`` (``"first"`` or a candidate's name), the verdict
+    handed over with it, and the attempts tried, in order (``"first"`` first)."""
+
+    chosen: str
+    verdict: Verdict
+    tried: list[str]
+
+
+def second_try(first: Verdict, first_values: dict, names, verdict_of) -> SecondTryPick:
+    """The second try's choice, apart from building the rigs (the pipeline builds them; the
+    calibration replays recorded ones): when ``first`` is not ``good``, the candidates ``names`` in
+    order, each where :func:`candidate_applies` to the first rig's check values, until one is good;
+    the best score wins, and a candidate replaces the first rig only with a strictly higher one.
+
+    ``verdict_of(name)`` gives a candidate's verdict (after its repair), or None where it has no rig.
+
+    A rig the second try replaced is handed over as ``check`` at best, never ``good``: candidates are
+    ranked by the same checks that found the first rig wanting, and on validation those that scored
+    ``good`` were still over 0.1 H as often as not (docs/selfcheck.md, "The second try"), so the
+    verdict names the candidate (``second_try=NAME``) and asks for a look.
+    """
+    best, vb, tried = "first", first, ["first"]
+    if first.verdict != "good":
+        for name in names:
+            if not candidate_applies(name, first_values):
+                continue
+            v = verdict_of(name)
+            if v is None:
+                continue
+            tried.append(name)
+            if v.score > vb.score + 1e-9:
+                best, vb = name, v
+            if vb.verdict == "good":
+                break
+    if best != "first" and vb.verdict == "good":
+        vb = Verdict("check", min(float(vb.score), GOOD_ABOVE), [f"second_try={best}"])
+    elif best != "first":
+        vb = Verdict(vb.verdict, vb.score, [f"second_try={best}"] + list(vb.reasons))
+    return SecondTryPick(best, vb, tried)
 
 
 def side_swap_permutation(part: str) -> np.ndarray:
