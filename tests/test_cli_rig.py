@@ -235,7 +235,15 @@ def test_strict_exit_follows_the_verdict(rigged, tmp_path):
     c, out, _ = rigged
     src = out.parent / "walker.obj"
     out2 = tmp_path / "strict"
-    p = _cli("rig", src, "-o", out2, "--weights", tiny_weights(), "--up-axis", "Y", "--strict", "--format", "json")
-    verdict = json.loads((out2 / "report.json").read_text())["selfcheck"]["verdict"]
+    p = _cli("rig", src, "-o", out2, "--weights", tiny_weights(), "--up-axis", "Y", "--strict", "--format", "json",
+             "--no-second-try")
+    sc = json.loads((out2 / "report.json").read_text())["selfcheck"]
+    verdict = sc["verdict"]
     assert p.returncode == (10 if verdict == "failed" else 0), (p.returncode, verdict, p.stderr)
     assert p.stdout.strip().splitlines()[-1].startswith(f"verdict: {verdict}")
+    # --no-second-try hands over the first rig whatever its verdict; the second try is on by default
+    assert [a["name"] for a in sc["attempts"]] == ["first"] and sc["chosen"] == "first"
+    from autorig.cli import build_parser
+
+    assert build_parser().parse_args(["rig", "a.obj", "-o", "b"]).second_try is True
+    assert build_parser().parse_args(["rig", "a.obj", "-o", "b", "--no-second-try"]).second_try is False
