@@ -10,8 +10,8 @@ pipeline's stage outputs, and touches none of the stages before it:
    the repaired rig only if fewer faces are stretched; up to :data:`REPAIR_ROUNDS` rounds, each
    re-solving :data:`REPAIR_GROW` more rings of neighbours around the flung vertices;
 3. **second try** (on by default; ``Pipeline(second_try=False)``, ``autorig rig --no-second-try``
-   turn it off) when the verdict is not ``good``: the candidates of :data:`CANDIDATES`, cheapest first, each checked and repaired the
-   same way (the side hypotheses only where the first rig's checks point at its sides:
+   turn it off) when the verdict is not ``good``: the candidates of :data:`CANDIDATES`, cheapest
+   first, each checked and repaired the same way (the side hypotheses only where the first rig's checks point at its sides:
    :func:`candidate_applies`); the best score wins, and a candidate replaces the first rig only if
    it scores strictly higher (higher by the checks: on validation that still made some rigs worse
    by the unposed-mesh error). It stops at the first ``good`` candidate, and a rig it replaced is
@@ -331,9 +331,10 @@ def second_try(first: Verdict, first_values: dict, names, verdict_of) -> SecondT
     ``verdict_of(name)`` gives a candidate's verdict (after its repair), or None where it has no rig.
 
     A rig the second try replaced is handed over as ``check`` at best, never ``good``: candidates are
-    ranked by the same checks that found the first rig wanting, and on validation those that scored
-    ``good`` were still over 0.1 H as often as not (docs/selfcheck.md, "The second try"), so the
-    verdict names the candidate (``second_try=NAME``) and asks for a look.
+    ranked by the same checks that found the first rig wanting, and some that scored ``good`` were
+    still over 0.1 H (2 of 12 on validation, 4 of 6 on test); let through as ``good``, they took the
+    share of bad rigs flagged below 90% (docs/selfcheck.md, "The second try"). So the verdict names
+    the candidate (``second_try=NAME``) and asks for a look.
     """
     best, vb, tried = "first", first, ["first"]
     if first.verdict != "good":
