@@ -180,7 +180,8 @@ def test_given_knees_fix_a_swapped_leg(walker):
     c, ref = walker
     H = float(np.ptp(c.verts[:, 1]))
     models = _heatmap_models(c, swap_legs=True)
-    wrong = Pipeline(weights=models, overlap=False).run((c.verts, c.faces), up_axis="Y")
+    # the first rig alone: the self-check's second try would find the swap and undo it by itself
+    wrong = Pipeline(weights=models, overlap=False, second_try=False).run((c.verts, c.faces), up_axis="Y")
     err = np.linalg.norm(wrong.posed_joints - c.joints, axis=1) / H
     assert err[LEGS].mean() > 0.05  # the decoder swapped the legs, as the labels said
     unposed_wrong = np.linalg.norm(wrong.unposed_verts - ref.unposed_verts, axis=1).mean() / H
