@@ -11,10 +11,10 @@ pipeline's stage outputs, and touches none of the stages before it:
    re-solving :data:`REPAIR_GROW` more rings of neighbours around the flung vertices;
 3. **second try** (on by default; ``Pipeline(second_try=False)``, ``autorig rig --no-second-try``
    turn it off) when the verdict is not ``good``: the candidates of :data:`CANDIDATES`, cheapest
-   first, each checked and repaired the same way (the side hypotheses only where the first rig's checks point at its sides:
-   :func:`candidate_applies`); the best score wins, and a candidate replaces the first rig only if
-   it scores strictly higher (higher by the checks: on validation that still made some rigs worse
-   by the unposed-mesh error). It stops at the first ``good`` candidate, and a rig it replaced is
+   first, each checked and repaired the same way (the side hypotheses only where the first rig's
+   checks point at its sides: :func:`candidate_applies`); the best score wins, and a candidate
+   replaces the first rig only if it scores strictly higher (higher by the checks: on validation
+   that still made some rigs worse by the unposed-mesh error). It stops at the first ``good`` candidate, and a rig it replaced is
    handed over as ``check`` at best (:func:`second_try`).
 """
 from __future__ import annotations
