@@ -62,12 +62,17 @@
 #      characters (a third draw at seed 2029), on the true joints' bone distances, exported with stage 13's
 #      other networks (MORE_RUNS=DIR names stage 13's runs folder) to RUNS/draws_skin/export: the shipped
 #      weights (docs/releases/draws_skin.md).
+#  15. refinenet: RefineNet (configs/refinenet.yaml: an offset for every decoded joint, from SDF patches around
+#      it) trained from scratch on stage 14's JointNet's own predictions (read with its FacingNet) on the first
+#      draw of the real training characters, chosen on its predictions on cpu_all's validation split,
+#      exported with stage 14's four networks to RUNS/refinenet/export (DRAWS_SKIN_RUNS=DIR names stage 14's
+#      runs folder; docs/releases/refinenet.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
-#                sides_skin, facing, jitter, extra, more and draws_skin only when named); BASE_WEIGHTS=DIR with
+#                sides_skin, facing, jitter, extra, more, draws_skin and refinenet only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -478,4 +483,33 @@ if [[ " $STAGES " == *" draws_skin "* ]]; then
     train.epochs=1 train.lr=1.5e-3 train.init_from="$R8/init/skinnet.pt" train.val_every_steps=500
   python scripts/export_weights.py --jointnet "$R13/export/jointnet.pt" --rotnet "$R13/export/rotnet.pt" \
     --skinnet "$R14/skinnet/best.pt" --facingnet "$R13/export/facingnet.pt" --out "$R14/export"
+fi
+
+if [[ " $STAGES " == *" refinenet "* ]]; then
+  # 15. refinenet: the shipped JointNet's decoded joints (stage 14's export, read with its FacingNet as the
+  #     pipeline reads them) on the first real draw's training split and on cpu_all's validation split, then
+  #     RefineNet from scratch on them; exported beside stage 14's networks
+  R14=${DRAWS_SKIN_RUNS:-$RUNS/draws_skin}
+  R15="$RUNS/refinenet"
+  DATA="$ROOT/cpu_all"
+  EXTRA="$ROOT/cpu_real_extra"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  real_draw "$EXTRA"
+  mkdir -p "$R15"
+  for split_root in "train:$EXTRA" "val:$DATA"; do
+    split=${split_root%%:*}
+    for part in 0/2 1/2; do
+      python scripts/predict_joints.py --checkpoint "$R14/export/jointnet.pt" --facing "$R14/export/facingnet.pt" \
+        --data "${split_root#*:}" --split "$split" --part "$part" --out "$R15/pred_$split.npz" --threads 1 &
+    done
+    wait
+    python scripts/predict_joints.py --checkpoint "$R14/export/jointnet.pt" --facing "$R14/export/facingnet.pt" \
+      --data "${split_root#*:}" --split "$split" --out "$R15/pred_$split.npz"
+  done
+  python scripts/train_refinenet.py --config configs/refinenet.yaml $(resume "$R15/refinenet") \
+    data.root="$EXTRA" data.val_root="$DATA" data.val_predictions="$R15/pred_val.npz" \
+    augment.predictions="$R15/pred_train.npz" out_dir="$R15/refinenet" threads="$THREADS"
+  python scripts/export_weights.py --jointnet "$R14/export/jointnet.pt" --rotnet "$R14/export/rotnet.pt" \
+    --skinnet "$R14/export/skinnet.pt" --facingnet "$R14/export/facingnet.pt" \
+    --refinenet "$R15/refinenet/best.pt" --out "$R15/export"
 fi

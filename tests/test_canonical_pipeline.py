@@ -41,6 +41,39 @@ def canonical_weights(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def refined_weights(canonical_weights, tmp_path_factory):
+    """The canonical weights with a RefineNet of random weights (its zero-initialised output layer
+    given weights too, so it moves every joint)."""
+    from autorig.models.refinenet import RefineNet
+    from autorig.train.checkpoint import make_state, save_checkpoint
+
+    out = tmp_path_factory.mktemp("refined-weights")
+    for name in ("jointnet.pt", "rotnet.pt", "skinnet.pt", "facingnet.pt"):
+        shutil.copy(canonical_weights / name, out / name)
+    torch.manual_seed(1)
+    rn = RefineNet(patch=6, width=4, hidden=16, max_offset=0.05, resolution=32)
+    with torch.no_grad():
+        for p in rn.head[-1].parameters():
+            p.normal_(0.0, 0.5)
+    rn.eval()
+    save_checkpoint(out / "refinenet.pt", make_state(net="refinenet", model=rn, step=0, epoch=0,
+                                                     config={"net": "refinenet", "model": dict(rn.hparams)}))
+    return out
+
+
+@pytest.fixture(params=["canonical", "refined"])
+def weights(request):
+    return request.getfixturevalue(f"{request.param}_weights")
+
+
+def test_the_refinenet_beside_the_weights_moves_the_joints(canonical_weights, refined_weights):
+    c = humanoid("walk", n=3000, yaw=30.0)
+    a, b = _rig(canonical_weights, c.verts, c.faces), _rig(refined_weights, c.verts, c.faces)
+    moved = np.linalg.norm(b.posed_joints - a.posed_joints, axis=-1) / np.ptp(c.verts[:, 1])
+    assert moved.min() > 1e-4 and moved.max() < 0.1
+
+
 def _rig(weights, verts, faces):
     from autorig.pipeline import Pipeline
 
@@ -57,31 +90,37 @@ def test_a_canonical_jointnet_without_facingnet_is_one_clear_error(canonical_wei
         _rig(tmp_path, c.verts, c.faces)
 
 
-def test_a_mirrored_mesh_gives_the_mirrored_skeleton_with_sides_swapped(canonical_weights):
+def test_a_mirrored_mesh_gives_the_mirrored_skeleton_with_sides_swapped(weights):
     c = humanoid("walk", n=3000, yaw=30.0)
     m = np.array([-1.0, 1.0, 1.0])
-    base = _rig(canonical_weights, c.verts, c.faces)
-    mir = _rig(canonical_weights, c.verts * m, c.faces[:, ::-1])
+    base = _rig(weights, c.verts, c.faces)
+    mir = _rig(weights, c.verts * m, c.faces[:, ::-1])
     height = np.ptp(c.verts[:, 1])
     err = np.linalg.norm(mir.posed_joints[list(FLIP_PERMUTATION)] * m - base.posed_joints, axis=-1) / height
-    assert err.max() < 1e-3, err.round(4)
+    # The voxeliser is not exactly mirror-equivariant (the distance transform breaks ties between
+    # equidistant sites by scan order: up to 0.15 voxel in a few voxels away from the surface with
+    # scipy 1.17), and a weak heatmap peak of these tiny networks can jump a cell on that, so one joint
+    # may move by a cell (measured 0.0019 H). Sides not swapped back, or a wrong frame, move most joints by
+    # tenths of H.
+    assert np.median(err) < 1e-3 and err.max() < 0.05, err.round(4)
     # not trivially so: the skeleton is not itself mirror-symmetric (walking, turned by 30 degrees)
     assert (np.linalg.norm(base.posed_joints * m - base.posed_joints, axis=-1) / height).max() > 0.05
 
 
 @pytest.mark.parametrize("k", [1, 2])
-def test_a_mesh_turned_by_quarter_turns_gives_the_turned_skeleton(canonical_weights, k):
+def test_a_mesh_turned_by_quarter_turns_gives_the_turned_skeleton(weights, k):
     c = humanoid("walk", n=3000, yaw=20.0)
     a = np.pi / 2 * k
     R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
-    base = _rig(canonical_weights, c.verts, c.faces)
-    turned = _rig(canonical_weights, c.verts @ R.T, c.faces)
+    base = _rig(weights, c.verts, c.faces)
+    turned = _rig(weights, c.verts @ R.T, c.faces)
     height = np.ptp(c.verts[:, 1])
     err = np.linalg.norm(turned.posed_joints - base.posed_joints @ R.T, axis=-1) / height
-    # Half a 32^3 voxel, not 1e-3 as for the mirror: the voxeliser itself is not exactly equivariant to
-    # turns (the turned mesh's SDF differs by up to 0.65 voxel in places; measured 0.006 H at most on the
-    # joints). A turn undone the wrong way, or a facing in the wrong frame, moves joints by tenths of H.
-    assert err.max() < 0.015, err.round(4)
+    # The voxeliser itself is not exactly equivariant to turns (the turned mesh's SDF differs by up to 0.65
+    # voxel in places): most joints move by less than 0.002 H, and a weak heatmap peak of these tiny
+    # networks (a hand) can jump a 32^3 cell (measured 0.020 H). A turn undone the wrong way, or a facing in
+    # the wrong frame, moves most joints by tenths of H.
+    assert np.median(err) < 0.002 and err.max() < 0.05, err.round(4)
 
 
 def test_given_joints_are_kept_with_a_canonical_jointnet(canonical_weights):

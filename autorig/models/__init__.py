@@ -8,7 +8,8 @@ saved config's ``decode`` section (how its heatmaps are read; see
 :func:`autorig.models.joint_decode.decode_joints`). ``load_jointnet`` / ``load_rotnet`` /
 ``load_skinnet`` / ``load_facingnet`` do the same and check the checkpoint holds that
 network. FacingNet (:mod:`autorig.models.facingnet`) is the optional fourth: the facing
-the skeleton decoder names left and right by.
+the skeleton decoder names left and right by; RefineNet (:mod:`autorig.models.refinenet`) the
+optional fifth: an offset for every decoded joint, read off the SDF around it.
 """
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from typing import Any
 
 import torch
 
-NETS = ("jointnet", "rotnet", "skinnet", "facingnet")
+NETS = ("jointnet", "rotnet", "skinnet", "facingnet", "refinenet")
 
 
 def build_model(net: str, cfg_model: dict) -> torch.nn.Module:
@@ -37,6 +38,10 @@ def build_model(net: str, cfg_model: dict) -> torch.nn.Module:
         from .facingnet import build_facingnet
 
         return build_facingnet(cfg_model)
+    if net == "refinenet":
+        from .refinenet import build_refinenet
+
+        return build_refinenet(cfg_model)
     raise ValueError(f"unknown network {net!r} (expected one of {NETS})")
 
 
@@ -85,3 +90,7 @@ def load_skinnet(path_or_state, map_location="cpu"):
 
 def load_facingnet(path_or_state, map_location="cpu"):
     return load_model(path_or_state, "facingnet", map_location)
+
+
+def load_refinenet(path_or_state, map_location="cpu"):
+    return load_model(path_or_state, "refinenet", map_location)

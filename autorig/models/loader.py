@@ -1,5 +1,5 @@
-"""The pipeline's networks: JointNet, RotNet, SkinNet and the optional FacingNet behind one
-small interface (:class:`Models`), loaded from a checkpoint folder or the shipped weights.
+"""The pipeline's networks: JointNet, RotNet, SkinNet and the optional FacingNet and RefineNet behind
+one small interface (:class:`Models`), loaded from a checkpoint folder or the shipped weights.
 
 Each ``predict_*`` method applies the pre- and post-processing its network was trained with
 (:mod:`autorig.models`), so :class:`autorig.pipeline.Pipeline` sees arrays in and arrays out.
@@ -14,8 +14,9 @@ from autorig.errors import InputError, short_line
 
 CHECKPOINT_NAMES = {"jointnet": "jointnet.pt", "rotnet": "rotnet.pt", "skinnet": "skinnet.pt"}
 #: loaded when the folder has it: FacingNet, whose facing turns a labelled-sides JointNet's grid
-#: (required then) or names the sides in the skeleton decoder
-OPTIONAL_CHECKPOINT_NAMES = {"facingnet": "facingnet.pt"}
+#: (required then) or names the sides in the skeleton decoder; RefineNet, which moves each decoded joint
+#: by an offset read off the SDF around it
+OPTIONAL_CHECKPOINT_NAMES = {"facingnet": "facingnet.pt", "refinenet": "refinenet.pt"}
 
 
 class Models:
@@ -25,11 +26,13 @@ class Models:
     Build with :meth:`load` from a checkpoint folder, or directly from modules.
     """
 
-    def __init__(self, jointnet, rotnet, skinnet, device: str = "cpu", source: str = "", facingnet=None):
+    def __init__(self, jointnet, rotnet, skinnet, device: str = "cpu", source: str = "", facingnet=None,
+                 refinenet=None):
         self.jointnet, self.rotnet, self.skinnet, self.facingnet = jointnet, rotnet, skinnet, facingnet
+        self.refinenet = refinenet
         self.device = device
         self.source = source
-        for m in (jointnet, rotnet, skinnet, facingnet):
+        for m in (jointnet, rotnet, skinnet, facingnet, refinenet):
             if m is not None:
                 m.eval()
 
@@ -55,7 +58,7 @@ class Models:
             source = str(weights)
         if all(hasattr(weights, n) for n in CHECKPOINT_NAMES):  # already-built networks
             return cls(weights.jointnet, weights.rotnet, weights.skinnet, device, source,
-                       getattr(weights, "facingnet", None))
+                       getattr(weights, "facingnet", None), getattr(weights, "refinenet", None))
         if isinstance(weights, dict):
             states = weights
         else:
@@ -75,7 +78,8 @@ class Models:
                 raise
             except (OSError, RuntimeError, KeyError, ValueError, EOFError) as e:
                 raise InputError(f"cannot load the {net} checkpoint {states[net]}: {short_line(e)}") from None
-        return cls(nets["jointnet"], nets["rotnet"], nets["skinnet"], device, source, nets.get("facingnet"))
+        return cls(nets["jointnet"], nets["rotnet"], nets["skinnet"], device, source, nets.get("facingnet"),
+                   nets.get("refinenet"))
 
     def predict_joints(self, sdf, pool=None, views: bool = False):
         """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,).
@@ -137,6 +141,10 @@ class Models:
                 facing = self.predict_facing(vals, vs)
         origin = np.asarray(sdf.spec.origin, dtype=np.float64)
         pos = decode_joints(logits, vals, origin[None], np.array([vs]), R, dec, facing=facing)[0]
+        if self.refinenet is not None:
+            from autorig.models.refinenet import refine_joints
+
+            pos = refine_joints(self.refinenet, vals, origin[None], np.array([vs]), pos[None])[0]
         readout = None
         if views is not None:
             readout = ViewReadout.of_canonical(self.jointnet, x, views, vals, origin[None], vs, R, dec, facing)

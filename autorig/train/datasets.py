@@ -362,6 +362,77 @@ class RotNetDataset(_ShardDataset):
                 "kind": self.kind_of(s)}
 
 
+# ----------------------------------------------------------------------------- RefineNet
+
+class RefineNetDataset(_ShardDataset):
+    """Items: values (R,R,R) network input (clipped SDF); origin (3,); voxel_size (); joints_in (22,3)
+    the decoded joints (JointNet's predictions where given, else the GT with noise); joints (22,3) GT;
+    height ().
+
+    ``predictions``: an npz {character: (P, 22, 3)} of ``scripts/predict_joints.py`` made on
+    ``predicted_shards`` (other shards of the same characters take the noise). Training augmentation:
+    the mirror (grid, joints and side labels) and a jitter of the decoded joints. Without augmentation
+    (validation) the predictions are used as they are and every pose must have one."""
+
+    KEYS = ("sdf", "grid_origin", "voxel_size", "norm_scale")
+
+    def __init__(self, shards, seed: int = 0, augment: bool = False, predictions: str | Path | None = None,
+                 predicted_shards=None, prediction_prob: float = 0.8, noise_std: float = 0.03,
+                 jitter_std: float = 0.005, flip_prob: float = 0.5, clip_voxels: float = 8.0,
+                 max_poses: int | None = None):
+        self.prediction_prob, self.noise_std = float(prediction_prob), float(noise_std)
+        self.jitter_std, self.flip_prob, self.clip_voxels = float(jitter_std), float(flip_prob), float(clip_voxels)
+        self.sdf, self.origin, self.vs, self.joints, self.height, self.pred = [], [], [], [], [], []
+        self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
+        self._pred_file = None
+        if predictions:
+            with np.load(predictions, allow_pickle=False) as z:
+                self._pred_file = {k: z[k] for k in z.files}
+        super().__init__(shards, seed, augment, max_poses)
+        if not self.augment and any(p is None for p in self.pred):
+            missing = [c for c, p in zip(self.characters, self.pred) if p is None]
+            raise ValueError(f"RefineNet validation needs predictions for every character; missing: "
+                             f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}")
+
+    def _keep(self, d, P, path):
+        self.sdf.append(d["sdf"][:P].astype(np.float16))   # (P, R, R, R): half the memory, as stored
+        self.origin.append(d["grid_origin"][:P].astype(np.float64))
+        self.vs.append(d["voxel_size"][:P].astype(np.float64))
+        self.joints.append(d["joints"][:P].astype(np.float64))
+        self.height.append(d["norm_scale"][:P].astype(np.float64))
+        char = str(d["character"]) if "character" in d else None
+        pred = None
+        if (self._pred_file is not None and char in self._pred_file
+                and (self._predicted is None or path.resolve() in self._predicted)):
+            pred = self._pred_file[char][:P].astype(np.float64)
+        self.pred.append(pred)
+
+    def __getitem__(self, i):
+        s, p = self.index[i]
+        sdf, origin, vs = self.sdf[s][p].astype(np.float32), self.origin[s][p].copy(), float(self.vs[s][p])
+        j, h, mask = self.joints[s][p].copy(), float(self.height[s][p]), self.joint_masks[s]
+        pred = self.pred[s][p] if self.pred[s] is not None else None
+        if not self.augment:
+            jin = pred.copy()
+        else:
+            rng = self.rng(i)
+            if pred is not None and rng.random() < self.prediction_prob:
+                jin = pred + rng.normal(0.0, self.jitter_std * h, size=j.shape)
+            else:
+                jin = j + rng.normal(0.0, rng.uniform(0.0, self.noise_std) * h, size=j.shape)
+            if rng.random() < self.flip_prob:
+                # x -> -x: the grid flips along its first axis and its corner moves to -(origin + side)
+                R = sdf.shape[0]
+                sdf = np.ascontiguousarray(sdf[::-1])
+                origin[0] = -origin[0] - R * vs
+                j, jin = (j @ _MIRROR)[_FLIP], (jin @ _MIRROR)[_FLIP]
+                mask = mask[_FLIP]
+        values = np.clip(sdf / (vs * self.clip_voxels), -1.0, 1.0).astype(np.float32)
+        return {"values": values, "origin": origin.astype(np.float32), "voxel_size": np.float32(vs),
+                "joints_in": jin.astype(np.float32), "joints": j.astype(np.float32), "height": np.float32(h),
+                "joint_mask": mask, "kind": self.kind_of(s)}
+
+
 # ----------------------------------------------------------------------------- SkinNet
 
 class SkinNetDataset(_ShardDataset):

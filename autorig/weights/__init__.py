@@ -13,8 +13,8 @@ WEIGHTS_DIR = Path(__file__).resolve().parent
 CHECKPOINTS = ("jointnet.pt", "rotnet.pt", "skinnet.pt")
 #: used when present: FacingNet's facing (autorig/models/facingnet.py). A labelled-sides JointNet, the
 #: shipped one, needs it to pick the quarter turn it reads the body in; an unlabelled one's skeleton
-#: decoder names the sides by it
-OPTIONAL_CHECKPOINTS = ("facingnet.pt",)
+#: decoder names the sides by it; RefineNet (autorig/models/refinenet.py) moves each decoded joint
+OPTIONAL_CHECKPOINTS = ("facingnet.pt", "refinenet.pt")
 
 
 def default_weights_dir() -> Path:
