@@ -20,8 +20,8 @@ data:
   num_workers: 0
 augment:
   enabled: true
-  predictions: null       # npz of JointNet's predictions on predicted_root's training split
-  predicted_root: null    # the dataset folder whose training split they were made on (null: data.root)
+  predictions: null       # npz (or a list of them) of JointNet's predictions on the training splits of
+  predicted_roots: null   #   these dataset folders (null: [data.root])
   prediction_prob: 0.8    # else the GT joints with noise ~ U(0, noise_std) heights
   noise_std: 0.03
   jitter_std: 0.005       # Gaussian jitter of the predictions, in heights
@@ -34,6 +34,8 @@ model:
   max_offset: 0.1         # in grid sides (about 0.11 of height), per frame axis
   resolution: 64
   clip_voxels: 8.0        # SDF clip of the input, in voxels (as JointNet's)
+loss:
+  pair_weight: 1.0        # + this x the error of the distances within clavicles, hips, feet, hands (heights)
 train:
   init_from: null
   epochs: 12

@@ -6,7 +6,8 @@
 Config -> data -> model -> optimizer -> loop (tqdm) -> validate per epoch -> CSV -> last/best checkpoints.
 The inputs are JointNet's own decoded joints (``augment.predictions``, ``data.val_predictions``: the
 files ``scripts/predict_joints.py`` writes with the weights RefineNet will refine), the target the
-true joints; the loss is the mean joint distance over the character's height (MPJPE). Validation,
+true joints; the loss is the mean joint distance over the character's height (MPJPE), plus
+``loss.pair_weight`` times the error of the distances within the close pairs. Validation,
 on the validation characters' predictions: MPJPE and the share of collapsed pairs (clavicles, hips,
 feet, hands closer than half their true distance) before and after the refinement, for anny bodies and
 real characters apart (``val/anny/*``, ``val/real/*``) and their mean (``val/kind_mean/*``). Joints a
@@ -41,6 +42,17 @@ def joint_error(pred, gt, height, mask):
     d = (pred - gt).norm(dim=-1) / height[:, None]
     m = mask.to(d.dtype)
     return (d * m).sum(-1) / m.sum(-1).clamp(min=1.0)
+
+
+def pair_error(pred, gt, height, mask):
+    """(B, J, 3) joints -> (B,) mean error of the distances between the two joints of each collapse pair
+    (clavicles, hips, feet, hands), in heights: what MPJPE barely sees when a pair closes up on its midpoint."""
+    errs, n = torch.zeros(pred.shape[0], dtype=pred.dtype, device=pred.device), 0
+    for a, b in COLLAPSE_PAIRS:
+        m = ((mask[:, a] > 0) & (mask[:, b] > 0)).to(pred.dtype)
+        errs = errs + m * ((pred[:, a] - pred[:, b]).norm(dim=-1) - (gt[:, a] - gt[:, b]).norm(dim=-1)).abs()
+        n += 1
+    return errs / n / height
 
 
 def collapsed(pred, gt, mask, ratio: float = 0.5):
@@ -111,10 +123,11 @@ def main(argv=None) -> int:
     # ------------------------------------------------------------------ data
     train_shards = common.train_shards(dc)
     val_shards = list_shards(dc.get("val_root") or dc["root"], dc["val_split"])[: dc.get("max_shards")]
-    predicted_root = ac.get("predicted_root") or dc["root"]
+    # the roots whose training splits the predictions were made on (their shards take them)
+    predicted_roots = ac.get("predicted_roots") or [dc["root"]]
     clip = float(cfg["model"].get("clip_voxels", 8.0))
     train_ds = RefineNetDataset(train_shards, seed=cfg["seed"], augment=ac["enabled"], predictions=ac.get("predictions"),
-                                predicted_shards=list_shards(predicted_root, dc["train_split"]),
+                                predicted_shards=[p for r in predicted_roots for p in list_shards(r, dc["train_split"])],
                                 prediction_prob=ac["prediction_prob"], noise_std=ac["noise_std"],
                                 jitter_std=ac["jitter_std"], flip_prob=ac["flip_prob"], clip_voxels=clip,
                                 max_poses=dc.get("max_poses"))
@@ -177,6 +190,9 @@ def main(argv=None) -> int:
             with autocast(rt, tc["amp"]):
                 out = model(b["values"], b["origin"], b["voxel_size"], b["joints_in"])
             loss = joint_error(out.float(), b["joints"], b["height"], b["joint_mask"]).mean()
+            if cfg["loss"]["pair_weight"]:
+                loss = loss + float(cfg["loss"]["pair_weight"]) * pair_error(
+                    out.float(), b["joints"], b["height"], b["joint_mask"]).mean()
             opt.zero_grad(set_to_none=True)
             scaler.scale(loss).backward()
             if tc.get("grad_clip"):

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped weights, in fourteen stages; every step resumes after a kill (re-run the
+# The recipe of the shipped weights, in fifteen stages; every step resumes after a kill (re-run the
 # script: the builds skip finished shards, the trainers continue from last.pt).
 #
 #   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
@@ -60,13 +60,14 @@
 #      (docs/releases/more.md).
 #  14. draws_skin: SkinNet fine-tuned one epoch from the kept one on cpu_all and three draws of the real training
 #      characters (a third draw at seed 2029), on the true joints' bone distances, exported with stage 13's
-#      other networks (MORE_RUNS=DIR names stage 13's runs folder) to RUNS/draws_skin/export: the shipped
-#      weights (docs/releases/draws_skin.md).
+#      other networks (MORE_RUNS=DIR names stage 13's runs folder) to RUNS/draws_skin/export: the release
+#      before (docs/releases/draws_skin.md).
 #  15. refinenet: RefineNet (configs/refinenet.yaml: an offset for every decoded joint, from SDF patches around
-#      it) trained from scratch on stage 14's JointNet's own predictions (read with its FacingNet) on the first
-#      draw of the real training characters, chosen on its predictions on cpu_all's validation split,
-#      exported with stage 14's four networks to RUNS/refinenet/export (DRAWS_SKIN_RUNS=DIR names stage 14's
-#      runs folder; docs/releases/refinenet.md).
+#      it) trained from scratch on stage 14's JointNet's own predictions (read with its FacingNet) on the
+#      training poses of 51 anny bodies of cpu_all and of the first draw of the real training characters,
+#      chosen on its predictions on cpu_all's validation split, exported with stage 14's four networks to
+#      RUNS/refinenet/export: the shipped weights (DRAWS_SKIN_RUNS=DIR names stage 14's runs folder;
+#      docs/releases/refinenet.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
@@ -487,28 +488,32 @@ fi
 
 if [[ " $STAGES " == *" refinenet "* ]]; then
   # 15. refinenet: the shipped JointNet's decoded joints (stage 14's export, read with its FacingNet as the
-  #     pipeline reads them) on the first real draw's training split and on cpu_all's validation split, then
-  #     RefineNet from scratch on them; exported beside stage 14's networks
+  #     pipeline reads them, one pass per pose) on the training poses of cpu_all's first 60 planned
+  #     characters (51 anny bodies: the same shards as cpu_all's, --limit 60) and of the first real draw, and
+  #     on cpu_all's validation split; then RefineNet from scratch on them, exported beside stage 14's networks
   R14=${DRAWS_SKIN_RUNS:-$RUNS/draws_skin}
   R15="$RUNS/refinenet"
   DATA="$ROOT/cpu_all"
   EXTRA="$ROOT/cpu_real_extra"
+  ANNY="$ROOT/cpu_all_first60"
   python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$ANNY" --splits train --limit 60
   real_draw "$EXTRA"
   mkdir -p "$R15"
-  for split_root in "train:$EXTRA" "val:$DATA"; do
-    split=${split_root%%:*}
+  for job in "train_anny:$ANNY:train" "train_real:$EXTRA:train" "val:$DATA:val"; do
+    IFS=: read -r name root split <<< "$job"
     for part in 0/2 1/2; do
       python scripts/predict_joints.py --checkpoint "$R14/export/jointnet.pt" --facing "$R14/export/facingnet.pt" \
-        --data "${split_root#*:}" --split "$split" --part "$part" --out "$R15/pred_$split.npz" --threads 1 &
+        --data "$root" --split "$split" --part "$part" --out "$R15/pred_$name.npz" --threads 1 &
     done
     wait
     python scripts/predict_joints.py --checkpoint "$R14/export/jointnet.pt" --facing "$R14/export/facingnet.pt" \
-      --data "${split_root#*:}" --split "$split" --out "$R15/pred_$split.npz"
+      --data "$root" --split "$split" --out "$R15/pred_$name.npz"
   done
   python scripts/train_refinenet.py --config configs/refinenet.yaml $(resume "$R15/refinenet") \
-    data.root="$EXTRA" data.val_root="$DATA" data.val_predictions="$R15/pred_val.npz" \
-    augment.predictions="$R15/pred_train.npz" out_dir="$R15/refinenet" threads="$THREADS"
+    data.root="$ANNY" data.extra_train_roots="[$EXTRA]" data.val_root="$DATA" \
+    data.val_predictions="$R15/pred_val.npz" augment.predictions="[$R15/pred_train_anny.npz,$R15/pred_train_real.npz]" \
+    augment.predicted_roots="[$ANNY,$EXTRA]" out_dir="$R15/refinenet" threads="$THREADS"
   python scripts/export_weights.py --jointnet "$R14/export/jointnet.pt" --rotnet "$R14/export/rotnet.pt" \
     --skinnet "$R14/export/skinnet.pt" --facingnet "$R14/export/facingnet.pt" \
     --refinenet "$R15/refinenet/best.pt" --out "$R15/export"

@@ -369,8 +369,9 @@ class RefineNetDataset(_ShardDataset):
     the decoded joints (JointNet's predictions where given, else the GT with noise); joints (22,3) GT;
     height ().
 
-    ``predictions``: an npz {character: (P, 22, 3)} of ``scripts/predict_joints.py`` made on
-    ``predicted_shards`` (other shards of the same characters take the noise). Training augmentation:
+    ``predictions``: an npz {character: (P, 22, 3)} of ``scripts/predict_joints.py``, or a list of them
+    (no character in two), made on ``predicted_shards`` (other shards of the same characters, another
+    draw of their poses, take the noise). Training augmentation:
     the mirror (grid, joints and side labels) and a jitter of the decoded joints. Without augmentation
     (validation) the predictions are used as they are and every pose must have one."""
 
@@ -386,8 +387,13 @@ class RefineNetDataset(_ShardDataset):
         self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
         self._pred_file = None
         if predictions:
-            with np.load(predictions, allow_pickle=False) as z:
-                self._pred_file = {k: z[k] for k in z.files}
+            self._pred_file = {}
+            for f in [predictions] if isinstance(predictions, (str, Path)) else predictions:
+                with np.load(f, allow_pickle=False) as z:
+                    twice = sorted(set(z.files) & set(self._pred_file))
+                    if twice:
+                        raise ValueError(f"{f}: characters already predicted in another file: {', '.join(twice[:3])}")
+                    self._pred_file.update({k: z[k] for k in z.files})
         super().__init__(shards, seed, augment, max_poses)
         if not self.augment and any(p is None for p in self.pred):
             missing = [c for c, p in zip(self.characters, self.pred) if p is None]
