@@ -126,8 +126,9 @@ def main(argv=None) -> int:
     # the roots whose training splits the predictions were made on (their shards take them)
     predicted_roots = ac.get("predicted_roots") or [dc["root"]]
     clip = float(cfg["model"].get("clip_voxels", 8.0))
+    predicted_shards = [p for r in predicted_roots for p in list_shards(r, dc["train_split"])]
     train_ds = RefineNetDataset(train_shards, seed=cfg["seed"], augment=ac["enabled"], predictions=ac.get("predictions"),
-                                predicted_shards=[p for r in predicted_roots for p in list_shards(r, dc["train_split"])],
+                                predicted_shards=predicted_shards,
                                 prediction_prob=ac["prediction_prob"], noise_std=ac["noise_std"],
                                 jitter_std=ac["jitter_std"], flip_prob=ac["flip_prob"], clip_voxels=clip,
                                 max_poses=dc.get("max_poses"))
@@ -151,7 +152,8 @@ def main(argv=None) -> int:
         n_par = sum(p.numel() for p in model.parameters())
         n_pred = sum(p is not None for p in train_ds.pred)
         print(f"refinenet: {n_par:,} parameters | {len(train_ds)} train poses ({n_pred} of {len(train_ds.pred)} "
-              f"characters with predictions) / {len(val_ds)} val | {spe} steps/epoch | device {rt.device} x{rt.world_size}")
+              f"characters with predictions) / {len(val_ds)} val | {spe} steps/epoch | "
+              f"device {rt.device} x{rt.world_size}")
 
     # ------------------------------------------------------------------ resume
     step, start_epoch, epoch_step, best = 0, 0, 0, None
@@ -220,7 +222,8 @@ def main(argv=None) -> int:
         if rt.is_main:
             logger.log(row, step)
             print(f"epoch {epoch} step {step}: train {row['train_loss']:.4f} | val MPJPE "
-                  f"{val['val/kind_mean/mpjpe']:.4f} h (anny {val['val/anny/mpjpe']:.4f}, real {val['val/real/mpjpe']:.4f};"
+                  f"{val['val/kind_mean/mpjpe']:.4f} h (anny {val['val/anny/mpjpe']:.4f}, "
+                  f"real {val['val/real/mpjpe']:.4f};"
                   f" decoded {val['val/kind_mean/mpjpe_in']:.4f}) | collapsed {val['val/kind_mean/collapsed']:.3f}"
                   f" (decoded {val['val/kind_mean/collapsed_in']:.3f})")
             best = common.save_last_and_best(

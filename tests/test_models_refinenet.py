@@ -159,7 +159,8 @@ def _collapsed_predictions(root: Path, path: Path) -> None:
 
 def _train(root: Path, pred: Path, out: Path, extra: list[str], resume: bool = False):
     env = dict(os.environ, OMP_NUM_THREADS="1", PYTHONUNBUFFERED="1")
-    cmd = [sys.executable, str(REPO / "scripts" / "train_refinenet.py"), "--config", str(REPO / "configs" / "refinenet.yaml")]
+    cmd = [sys.executable, str(REPO / "scripts" / "train_refinenet.py"),
+           "--config", str(REPO / "configs" / "refinenet.yaml")]
     cmd += (["--resume"] if resume else []) + [
         f"data.root={root}", f"data.val_root={root}", f"out_dir={out}", f"data.val_predictions={pred}",
         f"augment.predictions={pred}",
@@ -210,8 +211,9 @@ def test_training_pulls_collapsed_pairs_apart(collapsed_root, tmp_path):
     from autorig.models.loader import Models
 
     src, folder = tiny_weights(), tmp_path / "weights"
-    r = subprocess.run([sys.executable, str(REPO / "scripts" / "export_weights.py"), "--jointnet", str(src / "jointnet.pt"),
-                        "--rotnet", str(src / "rotnet.pt"), "--skinnet", str(src / "skinnet.pt"),
+    r = subprocess.run([sys.executable, str(REPO / "scripts" / "export_weights.py"),
+                        "--jointnet", str(src / "jointnet.pt"), "--rotnet", str(src / "rotnet.pt"),
+                        "--skinnet", str(src / "skinnet.pt"),
                         "--refinenet", str(tmp_path / "best.pt"), "--out", str(folder)],
                        cwd=REPO, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
