@@ -14,7 +14,7 @@ data:
   val_root: datasets/cpu_all     # the validation split's dataset (null: data.root)
   val_split: val
   extra_train_roots: []   # more training shards (e.g. a draw of configs/data/cpu_real_extra.yaml)
-  val_predictions: null   # npz of JointNet's predictions on data.root's validation split (required)
+  val_predictions: null   # npz of JointNet's predictions on the validation split (required)
   max_shards: null
   max_poses: null
   num_workers: 0
