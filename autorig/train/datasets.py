@@ -169,6 +169,30 @@ class _ShardDataset(Dataset):
     def _keep(self, d: dict, P: int, path: Path) -> None:
         raise NotImplementedError
 
+    def _read_predictions(self, predictions, predicted_shards) -> None:
+        """Before ``super().__init__``: JointNet's joints {character: (P, 22, 3)} from ``predictions``
+        (``scripts/predict_joints.py`` files: one path, or a list with no character in two), made on
+        ``predicted_shards`` (default: all). Another dataset of the same characters (a further draw of
+        poses) holds other poses under the same names, so its shards must not take those predictions."""
+        self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
+        self._pred_file = None
+        if predictions:
+            self._pred_file = {}
+            for f in [predictions] if isinstance(predictions, (str, Path)) else predictions:
+                with np.load(f, allow_pickle=False) as z:
+                    twice = sorted(set(z.files) & set(self._pred_file))
+                    if twice:
+                        raise ValueError(f"{f}: characters already predicted in another file: {', '.join(twice[:3])}")
+                    self._pred_file.update({k: z[k] for k in z.files})
+
+    def _predictions_of(self, d: dict, P: int, path: Path) -> np.ndarray | None:
+        """In ``_keep``: this shard's (P, 22, 3) predictions, or None."""
+        char = str(d["character"]) if "character" in d else None
+        if (self._pred_file is None or char not in self._pred_file
+                or (self._predicted is not None and path.resolve() not in self._predicted)):
+            return None
+        return self._pred_file[char][:P].astype(np.float64)
+
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
 
@@ -308,30 +332,19 @@ class RotNetDataset(_ShardDataset):
     def __init__(self, shards, seed: int = 0, augment: bool = False, noise_std: float = 0.0,
                  flip_prob: float = 0.5, yaw: bool = True, predictions: str | Path | None = None,
                  prediction_prob: float = 0.5, max_poses: int | None = None, predicted_shards=None):
-        """``predictions``: an npz of JointNet's joints {character: (P, 22, 3)} made on one dataset's
-        split (``scripts/predict_joints.py``); ``predicted_shards``: the shard paths it was made on
-        (default: all). Another dataset of the same characters (a further draw of poses) holds other
-        poses under the same names, so its shards must not take those predictions."""
+        """``predictions``, ``predicted_shards``: JointNet's joints and the shards they were made on
+        (:meth:`_ShardDataset._read_predictions`)."""
         self.noise_std, self.flip_prob, self.yaw = float(noise_std), float(flip_prob), bool(yaw)
         self.joints, self.rot, self.height, self.pred = [], [], [], []
         self.prediction_prob = float(prediction_prob)
-        self._pred_file = None
-        self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
-        if predictions:
-            with np.load(predictions, allow_pickle=False) as z:
-                self._pred_file = {k: z[k] for k in z.files}
+        self._read_predictions(predictions, predicted_shards)
         super().__init__(shards, seed, augment, max_poses)
 
     def _keep(self, d, P, path):
         self.joints.append(d["joints"][:P].astype(np.float64))
         self.rot.append(d["rotations"][:P].astype(np.float64))
         self.height.append(d["norm_scale"][:P].astype(np.float64))
-        char = str(d["character"]) if "character" in d else None
-        pred = None
-        if (self._pred_file is not None and char in self._pred_file
-                and (self._predicted is None or path.resolve() in self._predicted)):
-            pred = self._pred_file[char][:P].astype(np.float64)
-        self.pred.append(pred)
+        self.pred.append(self._predictions_of(d, P, path))
 
     def __getitem__(self, i):
         s, p = self.index[i]
@@ -369,11 +382,10 @@ class RefineNetDataset(_ShardDataset):
     the decoded joints (JointNet's predictions where given, else the GT with noise); joints (22,3) GT;
     height ().
 
-    ``predictions``: an npz {character: (P, 22, 3)} of ``scripts/predict_joints.py``, or a list of them
-    (no character in two), made on ``predicted_shards`` (other shards of the same characters, another
-    draw of their poses, take the noise). Training augmentation:
-    the mirror (grid, joints and side labels) and a jitter of the decoded joints. Without augmentation
-    (validation) the predictions are used as they are and every pose must have one."""
+    ``predictions``, ``predicted_shards``: JointNet's joints and the shards they were made on
+    (:meth:`_ShardDataset._read_predictions`; other shards of the same characters take the noise).
+    Training augmentation: the mirror (grid, joints and side labels) and a jitter of the decoded joints.
+    Without augmentation (validation) the predictions are used as they are and every pose must have one."""
 
     KEYS = ("sdf", "grid_origin", "voxel_size", "norm_scale")
 
@@ -384,16 +396,7 @@ class RefineNetDataset(_ShardDataset):
         self.prediction_prob, self.noise_std = float(prediction_prob), float(noise_std)
         self.jitter_std, self.flip_prob, self.clip_voxels = float(jitter_std), float(flip_prob), float(clip_voxels)
         self.sdf, self.origin, self.vs, self.joints, self.height, self.pred = [], [], [], [], [], []
-        self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
-        self._pred_file = None
-        if predictions:
-            self._pred_file = {}
-            for f in [predictions] if isinstance(predictions, (str, Path)) else predictions:
-                with np.load(f, allow_pickle=False) as z:
-                    twice = sorted(set(z.files) & set(self._pred_file))
-                    if twice:
-                        raise ValueError(f"{f}: characters already predicted in another file: {', '.join(twice[:3])}")
-                    self._pred_file.update({k: z[k] for k in z.files})
+        self._read_predictions(predictions, predicted_shards)
         super().__init__(shards, seed, augment, max_poses)
         if not self.augment and any(p is None for p in self.pred):
             missing = [c for c, p in zip(self.characters, self.pred) if p is None]
@@ -406,12 +409,7 @@ class RefineNetDataset(_ShardDataset):
         self.vs.append(d["voxel_size"][:P].astype(np.float64))
         self.joints.append(d["joints"][:P].astype(np.float64))
         self.height.append(d["norm_scale"][:P].astype(np.float64))
-        char = str(d["character"]) if "character" in d else None
-        pred = None
-        if (self._pred_file is not None and char in self._pred_file
-                and (self._predicted is None or path.resolve() in self._predicted)):
-            pred = self._pred_file[char][:P].astype(np.float64)
-        self.pred.append(pred)
+        self.pred.append(self._predictions_of(d, P, path))
 
     def __getitem__(self, i):
         s, p = self.index[i]
