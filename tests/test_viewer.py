@@ -212,6 +212,29 @@ def test_view_exits_cleanly_on_ctrl_c(rig_folder):
     assert rc == 0 and "Traceback" not in err and "stopped" in out
 
 
+def test_edit_ctrl_c_waits_for_the_warm_up(rig_folder, monkeypatch):
+    """Ctrl-C while ``--edit``'s warm-up thread is still inside torch: the command returns only once
+    the warm-up has ended. Leaving the interpreter with that thread in C++ code aborted the process
+    (exit -6, "terminate called without an active exception") on a loaded CI machine; the timing made
+    it rare, so the race is forced here: a warm-up that takes 1.5 s, and a Ctrl-C at once."""
+    import argparse
+    from http.server import ThreadingHTTPServer
+
+    from autorig.commands import view
+    from autorig.viewer.edit import Editor
+
+    ended = []
+    monkeypatch.setattr(Editor, "warm_up", lambda self: (time.sleep(1.5), ended.append(True)))
+
+    def interrupted(self, *a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ThreadingHTTPServer, "serve_forever", interrupted)
+    args = argparse.Namespace(folder=str(rig_folder), port=0, no_browser=True, edit=True, threads=1)
+    assert view.run(args) == 0
+    assert ended == [True]
+
+
 @pytest.mark.parametrize("case", ["missing", "empty", "not_model"])
 def test_view_bad_input_is_one_line(tmp_path, case):
     target = {"missing": tmp_path / "nope", "empty": tmp_path, "not_model": tmp_path / "x.txt"}[case]

@@ -77,9 +77,11 @@ def run(args) -> int:
         print(f"autorig view: error: {' '.join(str(e).split())}", file=sys.stderr)
         return 1
     url = url_of(srv)
+    warm = None
     if srv.editor is not None:
         # the networks load while the page does
-        threading.Thread(target=srv.editor.warm_up, daemon=True).start()
+        warm = threading.Thread(target=srv.editor.warm_up, daemon=True)
+        warm.start()
     print(f"autorig view: {folder / main} at {url}  (Ctrl-C to stop)", flush=True)
     if not args.no_browser and can_open_browser():
         # In a thread: some browsers' launchers block until the window closes.
@@ -90,6 +92,11 @@ def run(args) -> int:
         print("autorig view: stopped", flush=True)
     finally:
         srv.server_close()
+        if warm is not None:
+            # A Ctrl-C while torch is still loading or voxelising: leaving the interpreter with that
+            # thread inside C++ code aborts the process ("terminate called without an active
+            # exception", exit -6), so let the warm-up end first; it takes seconds.
+            warm.join()
     return 0
 
 
