@@ -197,6 +197,34 @@ def test_the_canonical_readout_gives_its_two_views_and_the_half_turn(canonical_w
     assert np.abs(alts["half_turn"] - pos).max() > 1e-3
 
 
+def test_the_second_try_candidates_are_refined_as_the_first_rig_is(refined_weights):
+    """With a RefineNet beside the weights, the first rig's joints are RefineNet's reading of the
+    decoded joints, and so is every second-try candidate (views and half turn): a candidate left
+    unrefined would be judged against a refined first rig at the coarser precision of the decoder."""
+    from autorig.models.joint_decode import decode_joints
+    from autorig.models.refinenet import refine_joints
+    from autorig.pipeline import Pipeline
+
+    c = humanoid("walk", n=3000, yaw=30.0)
+    pipe = Pipeline(weights=refined_weights)
+    sdf = pipe.voxelise(pipe.load((c.verts, c.faces), up_axis="Y"))
+    pos, _, r = pipe.models.predict_joints(sdf.sdf, views=True)
+    vs = np.array([r.voxel_size])
+
+    def refined(p):
+        return refine_joints(pipe.models.refinenet, r.vals, r.origin, vs, p[None])[0]
+
+    args = (r.vals, r.origin, vs, r.resolution, r.decode_cfg)
+    mean = 0.5 * (r.views()[0] + r.views()[1])
+    np.testing.assert_allclose(pos, refined(decode_joints(mean, *args, facing=r.facing)[0]), atol=1e-9)
+    alts = dict(r.alternatives())
+    assert set(alts) == {"views_plain", "views_mirrored", "half_turn"}
+    for name, i in (("views_plain", 0), ("views_mirrored", 1)):
+        plain = decode_joints(r.views()[i], *args, facing=r.facing)[0]
+        np.testing.assert_allclose(alts[name], refined(plain), atol=1e-9)
+        assert np.abs(alts[name] - plain).max() > 1e-4   # the random RefineNet moves them
+
+
 def test_the_self_check_of_a_canonical_rig_reads_both_views_and_the_facing(canonical_weights):
     """Each joint's confidence is its peak probability times the share of the two views whose peak
     (or its mirror partner's) is at the joint: 0, 1/2 or 1 of it; FacingNet's agreement is measured."""

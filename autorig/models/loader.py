@@ -141,15 +141,20 @@ class Models:
                 facing = self.predict_facing(vals, vs)
         origin = np.asarray(sdf.spec.origin, dtype=np.float64)
         pos = decode_joints(logits, vals, origin[None], np.array([vs]), R, dec, facing=facing)[0]
+        refine = None
         if self.refinenet is not None:
             from autorig.models.refinenet import refine_joints
 
-            pos = refine_joints(self.refinenet, vals, origin[None], np.array([vs]), pos[None])[0]
+            def refine(p: np.ndarray) -> np.ndarray:
+                return refine_joints(self.refinenet, vals, origin[None], np.array([vs]), p[None])[0]
+
+            pos = refine(pos)
         readout = None
         if views is not None:
-            readout = ViewReadout.of_canonical(self.jointnet, x, views, vals, origin[None], vs, R, dec, facing)
+            readout = ViewReadout.of_canonical(self.jointnet, x, views, vals, origin[None], vs, R, dec, facing,
+                                               refine=refine)
         elif halves is not None:
-            readout = ViewReadout.of_tta(halves, vals, origin[None], vs, R, dec, facing)
+            readout = ViewReadout.of_tta(halves, vals, origin[None], vs, R, dec, facing, refine=refine)
         return pos, conf.cpu().numpy(), (logits, vals, origin, vs, R, dec, facing, readout)
 
     def predict_facing(self, vals, vs: float):
@@ -197,29 +202,32 @@ class ViewReadout:
     the input's side names (computed when first asked: a rig whose self-check never asks costs
     nothing); ``groups``: second-try candidate name -> the views whose mean it decodes;
     ``extra``: a callable giving more ``(name, logits)`` candidates (other readings of the network),
-    or None. :meth:`peaks` is cheap (one argmax per view and heatmap); :meth:`alternatives` runs the
-    decoder once per candidate and is called only by the second try.
+    or None; ``refine``: joints (22, 3) -> joints (22, 3), what the first rig's decoded joints went
+    through after the decoder (RefineNet), so each candidate is read as the first rig was, or None.
+    :meth:`peaks` is cheap (one argmax per view and heatmap); :meth:`alternatives` runs the decoder
+    once per candidate and is called only by the second try.
     """
 
     def __init__(self, views, groups: dict, vals, origin, voxel_size: float, resolution: int, decode_cfg: dict,
-                 facing, extra=None):
+                 facing, extra=None, refine=None):
         self._views_fn, self._views = views, None
-        self.groups, self.extra = dict(groups), extra
+        self.groups, self.extra, self.refine = dict(groups), extra, refine
         self.vals, self.origin = vals, origin
         self.voxel_size, self.resolution, self.decode_cfg, self.facing = float(voxel_size), int(resolution), \
             decode_cfg, facing
 
     @classmethod
-    def of_tta(cls, halves, vals, origin, voxel_size, resolution, decode_cfg, facing) -> "ViewReadout":
+    def of_tta(cls, halves, vals, origin, voxel_size, resolution, decode_cfg, facing, refine=None) -> "ViewReadout":
         """The eight grid symmetries of an unlabelled network, from :func:`~autorig.models.jointnet.tta_halves`:
         candidates ``views_plain`` (the four quarter turns) and ``views_mirrored``."""
         from autorig.models.jointnet import tta_aligned_views
 
         return cls(lambda: tta_aligned_views(*halves), {"views_plain": range(4), "views_mirrored": range(4, 8)},
-                   vals, origin, voxel_size, resolution, decode_cfg, facing)
+                   vals, origin, voxel_size, resolution, decode_cfg, facing, refine=refine)
 
     @classmethod
-    def of_canonical(cls, model, x, views, vals, origin, voxel_size, resolution, decode_cfg, facing) -> "ViewReadout":
+    def of_canonical(cls, model, x, views, vals, origin, voxel_size, resolution, decode_cfg, facing,
+                     refine=None) -> "ViewReadout":
         """A labelled-sides network read in FacingNet's quarter turn (:func:`~autorig.models.jointnet.read_canonical`):
         its plain and mirrored views (candidates ``views_plain``, ``views_mirrored``), and the reading
         at the opposite facing (``half_turn``: FacingNet wrong by a half turn names every side the
@@ -235,7 +243,8 @@ class ViewReadout:
                 return [("half_turn", read_canonical(model, x, {**decode_cfg, "facing_check": False}, f)[0])]
 
         groups = {"views_plain": [0], "views_mirrored": [1]} if len(views) == 2 else {}
-        return cls(lambda: views, groups, vals, origin, voxel_size, resolution, decode_cfg, facing, extra=half_turn)
+        return cls(lambda: views, groups, vals, origin, voxel_size, resolution, decode_cfg, facing, extra=half_turn,
+                   refine=refine)
 
     @property
     def heatmap_voxel(self) -> float:
@@ -271,8 +280,9 @@ class ViewReadout:
             logits = [(name, sum(v[i] for i in idx) / len(idx)) for name, idx in self.groups.items()]
             if self.extra is not None:
                 logits += list(self.extra())
-        return [(name, decode_joints(lg, self.vals, self.origin, np.array([self.voxel_size]), self.resolution,
-                                     self.decode_cfg, facing=self.facing)[0]) for name, lg in logits]
+        out = [(name, decode_joints(lg, self.vals, self.origin, np.array([self.voxel_size]), self.resolution,
+                                    self.decode_cfg, facing=self.facing)[0]) for name, lg in logits]
+        return out if self.refine is None else [(name, self.refine(pos)) for name, pos in out]
 
 
 def _default_weights():
