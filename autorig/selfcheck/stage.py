@@ -51,11 +51,15 @@ REPAIR_GROW = 2
 #: every candidate the second try knows (:meth:`SelfCheckStage.candidate`), cheapest first
 ALL_CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "ik", "views_plain", "views_mirrored", "half_turn",
                   "template_fit")
-#: the pipeline's default. Not the template fit, which costs ten times the others (a 96^3 SDF and a
-#: medial-axis fit: 13-14 s against 0.5-1.5 s for one candidate on the loaded 2-core machine), nor
-#: ``ik``: its rigs unpose as cleanly by the checks but are worse by the unposed-mesh error (on
-#: validation the mean handed over 0.0855 H without it, 0.0881 H with it)
-CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "views_plain", "views_mirrored", "half_turn")
+#: the pipeline's default: the side hypotheses, gated below. Not the template fit, which costs ten
+#: times the others (a 96^3 SDF and a medial-axis fit: 13-14 s against 0.5-1.5 s for one candidate
+#: on the loaded 2-core machine), nor ``ik``: its rigs unpose as cleanly by the checks but are worse
+#: by the unposed-mesh error (on validation the mean handed over 0.0855 H without it, 0.0881 H with
+#: it). Nor the single views (``views_plain``, ``views_mirrored``) since RefineNet ships: the first
+#: rig reads both views' mean and is refined, a single view is a noisier reading of the same network,
+#: and on validation (release refinenet, 152 rigs) they replaced 31 rigs for a worse mean (0.0814 H
+#: handed over against 0.0763 without them) and made 3 good rigs bad against 1 (docs/selfcheck.md)
+CANDIDATES = ("swap_legs", "swap_arms", "swap_both", "half_turn")
 #: A rig with its sides named the wrong way round unposes as cleanly as the right one, so the checks
 #: cannot rank the side hypotheses against it: tried ungated they won 23 of 152 validation rigs and,
 #: with the other candidates, made 8 good rigs bad. So they are tried only where the first rig's own
