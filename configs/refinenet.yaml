@@ -21,7 +21,8 @@ data:
 augment:
   enabled: true
   predictions: null       # npz (or a list of them) of JointNet's predictions on the training splits of
-  predicted_roots: null   #   these dataset folders (null: [data.root])
+  predicted_roots: null   #   these dataset folders (null: [data.root]); a list as long as predictions
+                          #   pairs them, file i for folder i (two draws of the same characters)
   prediction_prob: 0.8    # else the GT joints with noise ~ U(0, noise_std) heights
   noise_std: 0.03
   jitter_std: 0.005       # Gaussian jitter of the predictions, in heights

@@ -126,7 +126,11 @@ def main(argv=None) -> int:
     # the roots whose training splits the predictions were made on (their shards take them)
     predicted_roots = ac.get("predicted_roots") or [dc["root"]]
     clip = float(cfg["model"].get("clip_voxels", 8.0))
-    predicted_shards = [p for r in predicted_roots for p in list_shards(r, dc["train_split"])]
+    predicted_shards = [list_shards(r, dc["train_split"]) for r in predicted_roots]
+    preds = ac.get("predictions")
+    if not isinstance(preds, (list, tuple)) or len(preds) != len(predicted_roots):
+        # one file for all the roots, or a list not matched to them: the files' characters are merged
+        predicted_shards = [p for shards in predicted_shards for p in shards]
     train_ds = RefineNetDataset(train_shards, seed=cfg["seed"], augment=ac["enabled"], predictions=ac.get("predictions"),
                                 predicted_shards=predicted_shards,
                                 prediction_prob=ac["prediction_prob"], noise_std=ac["noise_std"],

@@ -245,3 +245,31 @@ def test_validation_without_predictions_is_one_clear_error(collapsed_root, tmp_p
     assert r.returncode == 1
     assert r.stderr.strip().splitlines() == ["error: data.val_predictions is required (scripts/predict_joints.py "
                                              "on the validation split)"]
+
+
+def test_two_draws_of_the_same_characters_each_take_their_own_predictions(collapsed_root, tmp_path):
+    """Predictions paired with the folders they were made on: a second draw holds the same
+    character names with other poses, so one file per folder (``augment.predicted_roots`` as long as
+    ``augment.predictions``); merged, the names clash and the dataset refuses them."""
+    import shutil
+
+    from autorig.train.datasets import RefineNetDataset, list_shards
+
+    second = tmp_path / "draw2"
+    shutil.copytree(collapsed_root / "train", second / "train")
+    files = []
+    for k, root in enumerate((collapsed_root, second)):
+        out = {}
+        for f in list_shards(root, "train"):
+            with np.load(f) as z:
+                out[str(z["character"])] = np.full(z["joints"].shape, float(k + 1), dtype=np.float32)
+        files.append(tmp_path / f"pred{k}.npz")
+        np.savez(files[-1], **out)
+    shards = [list_shards(collapsed_root, "train"), list_shards(second, "train")]
+    ds = RefineNetDataset(shards[0] + shards[1], predictions=files, predicted_shards=shards)
+    assert len(ds.pred) == 6
+    for path, pred in zip(shards[0] + shards[1], ds.pred):
+        expected = 1.0 if path in shards[0] else 2.0
+        assert pred is not None and np.all(pred == expected), path
+    with pytest.raises(ValueError, match="already predicted in another file"):
+        RefineNetDataset(shards[0] + shards[1], predictions=files, predicted_shards=shards[0] + shards[1])

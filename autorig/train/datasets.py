@@ -171,23 +171,44 @@ class _ShardDataset(Dataset):
 
     def _read_predictions(self, predictions, predicted_shards) -> None:
         """Before ``super().__init__``: JointNet's joints {character: (P, 22, 3)} from ``predictions``
-        (``scripts/predict_joints.py`` files: one path, or a list with no character in two), made on
-        ``predicted_shards`` (default: all). Another dataset of the same characters (a further draw of
-        poses) holds other poses under the same names, so its shards must not take those predictions."""
+        (``scripts/predict_joints.py`` files: one path, or a list), made on ``predicted_shards``
+        (default: all). Another dataset of the same characters (a further draw of poses) holds other
+        poses under the same names, so its shards must not take those predictions.
+
+        ``predicted_shards`` may also be one list of shards per file of ``predictions``: each file
+        then serves its own shards alone, so two draws of the same characters each have theirs.
+        Otherwise the files are merged, and no character may be in two of them."""
+        files = [] if not predictions else (
+            [predictions] if isinstance(predictions, (str, Path)) else list(predictions))
+        self._predicted = self._pred_file = self._pred_of_shard = None
+        per_file = (bool(files) and predicted_shards is not None and len(predicted_shards) == len(files)
+                    and all(isinstance(x, (list, tuple)) for x in predicted_shards))
+        if per_file:
+            self._pred_of_shard = {}
+            for f, shards in zip(files, predicted_shards):
+                with np.load(f, allow_pickle=False) as z:
+                    table = {k: z[k] for k in z.files}
+                for sh in shards:
+                    self._pred_of_shard[Path(sh).resolve()] = table
+            return
         self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
-        self._pred_file = None
-        if predictions:
+        if files:
             self._pred_file = {}
-            for f in [predictions] if isinstance(predictions, (str, Path)) else predictions:
+            for f in files:
                 with np.load(f, allow_pickle=False) as z:
                     twice = sorted(set(z.files) & set(self._pred_file))
                     if twice:
-                        raise ValueError(f"{f}: characters already predicted in another file: {', '.join(twice[:3])}")
+                        raise ValueError(f"{f}: characters already predicted in another file: {', '.join(twice[:3])}"
+                                         " (give one list of shards per file to keep draws of the same "
+                                         "characters apart)")
                     self._pred_file.update({k: z[k] for k in z.files})
 
     def _predictions_of(self, d: dict, P: int, path: Path) -> np.ndarray | None:
         """In ``_keep``: this shard's (P, 22, 3) predictions, or None."""
         char = str(d["character"]) if "character" in d else None
+        if self._pred_of_shard is not None:
+            table = self._pred_of_shard.get(Path(path).resolve())
+            return None if table is None or char not in table else table[char][:P].astype(np.float64)
         if (self._pred_file is None or char not in self._pred_file
                 or (self._predicted is not None and path.resolve() not in self._predicted)):
             return None
