@@ -101,7 +101,10 @@ def test_refused_writes_change_nothing(server, folder, case):
     if case == "no_token":
         status, ans = _post(server, "/api/rig", j, **{"X-Autorig-Token": None})
     elif case == "wrong_token":
-        status, ans = _post(server, "/api/rig", j, **{"X-Autorig-Token": server.token[:-1] + "x"})
+        # the last character changed: a token that ends in "x" already must not be sent as itself (1 in 64)
+        wrong = server.token[:-1] + ("y" if server.token.endswith("x") else "x")
+        assert wrong != server.token
+        status, ans = _post(server, "/api/rig", j, **{"X-Autorig-Token": wrong})
     elif case == "foreign_origin":
         status, ans = _post(server, "/api/rig", j, Origin="http://evil.example")
     elif case == "null_origin":
