@@ -131,7 +131,7 @@ def main(argv=None) -> int:
     if not isinstance(preds, (list, tuple)) or len(preds) != len(predicted_roots):
         # one file for all the roots, or a list not matched to them: the files' characters are merged
         predicted_shards = [p for shards in predicted_shards for p in shards]
-    train_ds = RefineNetDataset(train_shards, seed=cfg["seed"], augment=ac["enabled"], predictions=ac.get("predictions"),
+    train_ds = RefineNetDataset(train_shards, seed=cfg["seed"], augment=ac["enabled"], predictions=preds,
                                 predicted_shards=predicted_shards,
                                 prediction_prob=ac["prediction_prob"], noise_std=ac["noise_std"],
                                 jitter_std=ac["jitter_std"], flip_prob=ac["flip_prob"], clip_voxels=clip,

@@ -180,39 +180,36 @@ class _ShardDataset(Dataset):
         Otherwise the files are merged, and no character may be in two of them."""
         files = [] if not predictions else (
             [predictions] if isinstance(predictions, (str, Path)) else list(predictions))
-        self._predicted = self._pred_file = self._pred_of_shard = None
+        # (shards it serves, or None for all; {character: (P, 22, 3)})
+        self._pred_tables: list[tuple[set | None, dict]] = []
         per_file = (bool(files) and predicted_shards is not None and len(predicted_shards) == len(files)
                     and all(isinstance(x, (list, tuple)) for x in predicted_shards))
         if per_file:
-            self._pred_of_shard = {}
             for f, shards in zip(files, predicted_shards):
                 with np.load(f, allow_pickle=False) as z:
-                    table = {k: z[k] for k in z.files}
-                for sh in shards:
-                    self._pred_of_shard[Path(sh).resolve()] = table
+                    self._pred_tables.append(({Path(sh).resolve() for sh in shards}, {k: z[k] for k in z.files}))
             return
-        self._predicted = None if predicted_shards is None else {Path(p).resolve() for p in predicted_shards}
+        merged: dict = {}
+        for f in files:
+            with np.load(f, allow_pickle=False) as z:
+                twice = sorted(set(z.files) & set(merged))
+                if twice:
+                    raise ValueError(f"{f}: characters already predicted in another file: {', '.join(twice[:3])}"
+                                     " (give one list of shards per file to keep draws of the same "
+                                     "characters apart)")
+                merged.update({k: z[k] for k in z.files})
         if files:
-            self._pred_file = {}
-            for f in files:
-                with np.load(f, allow_pickle=False) as z:
-                    twice = sorted(set(z.files) & set(self._pred_file))
-                    if twice:
-                        raise ValueError(f"{f}: characters already predicted in another file: {', '.join(twice[:3])}"
-                                         " (give one list of shards per file to keep draws of the same "
-                                         "characters apart)")
-                    self._pred_file.update({k: z[k] for k in z.files})
+            served = None if predicted_shards is None else {Path(sh).resolve() for sh in predicted_shards}
+            self._pred_tables.append((served, merged))
 
     def _predictions_of(self, d: dict, P: int, path: Path) -> np.ndarray | None:
         """In ``_keep``: this shard's (P, 22, 3) predictions, or None."""
         char = str(d["character"]) if "character" in d else None
-        if self._pred_of_shard is not None:
-            table = self._pred_of_shard.get(Path(path).resolve())
-            return None if table is None or char not in table else table[char][:P].astype(np.float64)
-        if (self._pred_file is None or char not in self._pred_file
-                or (self._predicted is not None and path.resolve() not in self._predicted)):
-            return None
-        return self._pred_file[char][:P].astype(np.float64)
+        path = Path(path).resolve()
+        for served, table in self._pred_tables:
+            if (served is None or path in served) and char in table:
+                return table[char][:P].astype(np.float64)
+        return None
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
