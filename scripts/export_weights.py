@@ -3,7 +3,7 @@
 
     python scripts/export_weights.py --jointnet runs/jointnet/best.pt --rotnet runs/rotnet/best.pt \
         --skinnet runs/skinnet/best.pt [--facingnet runs/facingnet/best.pt] [--refinenet runs/refinenet/best.pt] \
-        --out autorig/weights
+        [--frontnet runs/frontnet/best.pt] --out autorig/weights
 
 The optimiser, scheduler and RNG states are dropped (they triple the size and only serve
 --resume); the model weights, config, git revision, data manifest hash, step and
@@ -30,6 +30,7 @@ def main(argv=None) -> int:
         ap.add_argument(f"--{net}", required=True, help=f"{net} checkpoint (best.pt or last.pt)")
     ap.add_argument("--facingnet", help="optional FacingNet checkpoint (the joint decoder's facing)")
     ap.add_argument("--refinenet", help="optional RefineNet checkpoint (an offset for every decoded joint)")
+    ap.add_argument("--frontnet", help="optional FrontNet checkpoint (front or back of a labelled-sides reading)")
     ap.add_argument("--rotnet-views", type=int, default=None,
                     help="write RotNet's config.predict: this many turns about the vertical, each mirrored")
     ap.add_argument("--no-rotnet-mirror", action="store_true", help="with --rotnet-views: no mirrored views")
@@ -42,7 +43,7 @@ def main(argv=None) -> int:
     from autorig.train.checkpoint import load_checkpoint, save_checkpoint
 
     try:
-        for net in ("jointnet", "rotnet", "skinnet", "facingnet", "refinenet"):
+        for net in ("jointnet", "rotnet", "skinnet", "facingnet", "refinenet", "frontnet"):
             if getattr(args, net) is None:
                 continue
             state = load_checkpoint(getattr(args, net))

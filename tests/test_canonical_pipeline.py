@@ -247,3 +247,107 @@ def test_the_self_check_of_a_canonical_rig_reads_both_views_and_the_facing(canon
     # a random FacingNet and tiny JointNet: some joints' two views disagree, so the product is not the peak
     assert share.min() < 1.0
     assert "facing_agreement" in res.selfcheck.to_dict()["checks"]
+
+
+class _StubFrontNet(torch.nn.Module):
+    """A FrontNet whose answer is known: the skeleton's labelled forward (its frame's z axis) against
+    a fixed direction, so a reading whose labels face ``towards`` scores > 0 and one facing away < 0.
+    The tests put :meth:`logit` in place of ``front_logit`` (whose mirrored pass this stub, tied to
+    one direction, would not survive; tests/test_models_frontnet.py covers that pass)."""
+
+    def __init__(self, towards):
+        super().__init__()
+        self.towards = np.asarray(towards, dtype=np.float64)
+        self.calls = 0
+
+    def logit(self, model, sdf, origin, voxel_size, joints, mirror=True):
+        from autorig.models.refinenet import skeleton_frame
+
+        assert model is self
+        self.calls += 1
+        return 10.0 * skeleton_frame(torch.as_tensor(np.asarray(joints)))[:, 2].numpy() @ self.towards
+
+
+def _front_models(canonical_weights, towards, monkeypatch):
+    import autorig.models.frontnet as frontnet
+    from autorig.models.loader import Models
+
+    m = Models.load(canonical_weights)
+    stub = _StubFrontNet(towards).eval()
+    monkeypatch.setattr(frontnet, "front_logit", stub.logit)
+    return Models(m.jointnet, m.rotnet, m.skinnet, facingnet=m.facingnet, frontnet=stub)
+
+
+def test_frontnet_reads_the_half_turn_when_the_first_reading_faces_the_back(canonical_weights, monkeypatch):
+    """FacingNet picks the quarter turn; when FrontNet scores the decoded skeleton < 0 (seen from
+    behind), the grid is read at the half turn and that reading kept if FrontNet scores it higher. The
+    self-check's ``half_turn`` candidate is then the first reading. A skeleton FrontNet calls a front
+    is kept as it was, at the cost of one FrontNet pass."""
+    from autorig.models.joint_decode import decode_joints
+    from autorig.models.loader import Models
+    from autorig.pipeline import Pipeline
+
+    c = humanoid("walk", n=3000, yaw=30.0)
+    pipe = Pipeline(weights=canonical_weights)
+    sdf = pipe.voxelise(pipe.load((c.verts, c.faces), up_axis="Y")).sdf
+    plain = Models.load(canonical_weights)
+    pos0, conf0, r0 = plain.predict_joints(sdf, views=True)
+    half = dict(r0.alternatives())["half_turn"]
+    assert np.abs(half - pos0).max() > 1e-3
+    from autorig.models.refinenet import skeleton_frame
+
+    # the labelled forward of each reading (these tiny networks need not face FacingNet's way)
+    fwd0, fwd_half = (skeleton_frame(torch.as_tensor(p)[None])[0, 2].numpy() for p in (pos0, half))
+    assert np.linalg.norm(fwd_half - fwd0) > 1e-3
+    away = (fwd_half - fwd0) / np.linalg.norm(fwd_half - fwd0)   # the first < 0, the half turn > 0
+
+    # FrontNet calls the first reading a front: it stays, FrontNet ran once
+    agree = _front_models(canonical_weights, fwd0, monkeypatch)
+    pos, conf, r = agree.predict_joints(sdf, views=True)
+    np.testing.assert_allclose(pos, pos0, atol=1e-12)
+    np.testing.assert_allclose(conf, conf0, atol=1e-12)
+    assert agree.frontnet.calls == 1
+
+    # FrontNet calls the first reading a back and the half turn more of a front: the half turn is kept
+    back = _front_models(canonical_weights, away, monkeypatch)
+    pos, conf, r = back.predict_joints(sdf, views=True)
+    np.testing.assert_allclose(pos, half, atol=1e-9)
+    assert back.frontnet.calls == 2
+    args = (r.vals, r.origin, np.array([r.voxel_size]), r.resolution, r.decode_cfg)
+    np.testing.assert_allclose(decode_joints(0.5 * (r.views()[0] + r.views()[1]), *args, facing=r.facing)[0], pos,
+                               atol=1e-9)
+    np.testing.assert_allclose(dict(r.alternatives())["half_turn"], pos0, atol=1e-9)
+    assert np.abs(conf - conf0).max() > 1e-6   # the confidence is the kept reading's
+
+    # both readings called a back, the half turn no more of a front than the first: the first stays
+    both = -(fwd0 + fwd_half) / np.linalg.norm(fwd0 + fwd_half) - 0.1 * away
+    worse = _front_models(canonical_weights, both, monkeypatch)
+    pos, _, r = worse.predict_joints(sdf, views=True)
+    assert worse.frontnet.calls == 2
+    np.testing.assert_allclose(pos, pos0, atol=1e-12)
+    np.testing.assert_allclose(dict(r.alternatives())["half_turn"], half, atol=1e-9)
+
+
+def test_a_frontnet_beside_the_weights_is_loaded_and_keeps_the_rig_equivariant(canonical_weights, tmp_path):
+    """A FrontNet checkpoint in the weights folder is loaded in eval mode, and the whole rig stays
+    equivariant to the mirror with it (FrontNet's logit is mirror-invariant, so the choice of reading
+    is the same for a mesh and its mirror image)."""
+    from autorig.models.frontnet import FrontNet
+    from autorig.models.loader import Models
+    from autorig.train.checkpoint import make_state, save_checkpoint
+
+    for name in ("jointnet.pt", "rotnet.pt", "skinnet.pt", "facingnet.pt"):
+        shutil.copy(canonical_weights / name, tmp_path / name)
+    torch.manual_seed(3)
+    fn = FrontNet(patch=6, width=4, hidden=8, resolution=32).eval()
+    save_checkpoint(tmp_path / "frontnet.pt", make_state(net="frontnet", model=fn, step=0, epoch=0,
+                                                         config={"net": "frontnet", "model": dict(fn.hparams)}))
+    models = Models.load(tmp_path)
+    assert models.frontnet is not None and not models.frontnet.training
+    c = humanoid("walk", n=3000, yaw=30.0)
+    m = np.array([-1.0, 1.0, 1.0])
+    base = _rig(tmp_path, c.verts, c.faces)
+    mir = _rig(tmp_path, c.verts * m, c.faces[:, ::-1])
+    height = np.ptp(c.verts[:, 1])
+    err = np.linalg.norm(mir.posed_joints[list(FLIP_PERMUTATION)] * m - base.posed_joints, axis=-1) / height
+    assert np.median(err) < 1e-3 and err.max() < 0.05, err.round(4)   # as without FrontNet (above)

@@ -9,7 +9,9 @@ saved config's ``decode`` section (how its heatmaps are read; see
 ``load_skinnet`` / ``load_facingnet`` do the same and check the checkpoint holds that
 network. FacingNet (:mod:`autorig.models.facingnet`) is the optional fourth: the facing
 the skeleton decoder names left and right by; RefineNet (:mod:`autorig.models.refinenet`) the
-optional fifth: an offset for every decoded joint, read off the SDF around it.
+optional fifth: an offset for every decoded joint, read off the SDF around it; FrontNet
+(:mod:`autorig.models.frontnet`) the optional sixth: whether a decoded skeleton's labelled front is
+the body's front, which decides a labelled-sides reading's half turn.
 """
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ from typing import Any
 
 import torch
 
-NETS = ("jointnet", "rotnet", "skinnet", "facingnet", "refinenet")
+NETS = ("jointnet", "rotnet", "skinnet", "facingnet", "refinenet", "frontnet")
 
 
 def build_model(net: str, cfg_model: dict) -> torch.nn.Module:
@@ -42,6 +44,10 @@ def build_model(net: str, cfg_model: dict) -> torch.nn.Module:
         from .refinenet import build_refinenet
 
         return build_refinenet(cfg_model)
+    if net == "frontnet":
+        from .frontnet import build_frontnet
+
+        return build_frontnet(cfg_model)
     raise ValueError(f"unknown network {net!r} (expected one of {NETS})")
 
 
@@ -94,3 +100,7 @@ def load_facingnet(path_or_state, map_location="cpu"):
 
 def load_refinenet(path_or_state, map_location="cpu"):
     return load_model(path_or_state, "refinenet", map_location)
+
+
+def load_frontnet(path_or_state, map_location="cpu"):
+    return load_model(path_or_state, "frontnet", map_location)

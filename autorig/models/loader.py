@@ -15,8 +15,9 @@ from autorig.errors import InputError, short_line
 CHECKPOINT_NAMES = {"jointnet": "jointnet.pt", "rotnet": "rotnet.pt", "skinnet": "skinnet.pt"}
 #: loaded when the folder has it: FacingNet, whose facing turns a labelled-sides JointNet's grid
 #: (required then) or names the sides in the skeleton decoder; RefineNet, which moves each decoded joint
-#: by an offset read off the SDF around it
-OPTIONAL_CHECKPOINT_NAMES = {"facingnet": "facingnet.pt", "refinenet": "refinenet.pt"}
+#: by an offset read off the SDF around it; FrontNet, which tells whether a labelled-sides reading
+#: saw the body from behind (FacingNet wrong by a half turn) and then reads it at the half turn
+OPTIONAL_CHECKPOINT_NAMES = {"facingnet": "facingnet.pt", "refinenet": "refinenet.pt", "frontnet": "frontnet.pt"}
 
 
 class Models:
@@ -27,12 +28,12 @@ class Models:
     """
 
     def __init__(self, jointnet, rotnet, skinnet, device: str = "cpu", source: str = "", facingnet=None,
-                 refinenet=None):
+                 refinenet=None, frontnet=None):
         self.jointnet, self.rotnet, self.skinnet, self.facingnet = jointnet, rotnet, skinnet, facingnet
-        self.refinenet = refinenet
+        self.refinenet, self.frontnet = refinenet, frontnet
         self.device = device
         self.source = source
-        for m in (jointnet, rotnet, skinnet, facingnet, refinenet):
+        for m in (jointnet, rotnet, skinnet, facingnet, refinenet, frontnet):
             if m is not None:
                 m.eval()
 
@@ -58,7 +59,8 @@ class Models:
             source = str(weights)
         if all(hasattr(weights, n) for n in CHECKPOINT_NAMES):  # already-built networks
             return cls(weights.jointnet, weights.rotnet, weights.skinnet, device, source,
-                       getattr(weights, "facingnet", None), getattr(weights, "refinenet", None))
+                       getattr(weights, "facingnet", None), getattr(weights, "refinenet", None),
+                       getattr(weights, "frontnet", None))
         if isinstance(weights, dict):
             states = weights
         else:
@@ -79,7 +81,7 @@ class Models:
             except (OSError, RuntimeError, KeyError, ValueError, EOFError) as e:
                 raise InputError(f"cannot load the {net} checkpoint {states[net]}: {short_line(e)}") from None
         return cls(nets["jointnet"], nets["rotnet"], nets["skinnet"], device, source, nets.get("facingnet"),
-                   nets.get("refinenet"))
+                   nets.get("refinenet"), nets.get("frontnet"))
 
     def predict_joints(self, sdf, pool=None, views: bool = False):
         """SDFGrid -> posed joints (22, 3) in its frame, and the peak heatmap probability (22,).
@@ -136,11 +138,14 @@ class Models:
                 logits = tta_combine(*halves)
             else:
                 logits = read_logits(self.jointnet, x, dec)
-            conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
             if facing is None and (dec.get("w_facenet") or dec.get("w_side")):
                 facing = self.predict_facing(vals, vs)
         origin = np.asarray(sdf.spec.origin, dtype=np.float64)
         pos = decode_joints(logits, vals, origin[None], np.array([vs]), R, dec, facing=facing)[0]
+        if dec.get("canonical") and self.frontnet is not None:
+            pos, logits, views, facing = self._front_or_back(x, vals, origin, vs, R, dec, facing, pos, logits, views)
+        with torch.inference_mode():
+            conf = torch.sigmoid(logits.float().flatten(2).max(-1).values)[0]
         refine = None
         if self.refinenet is not None:
             from autorig.models.refinenet import refine_joints
@@ -156,6 +161,32 @@ class Models:
         elif halves is not None:
             readout = ViewReadout.of_tta(halves, vals, origin[None], vs, R, dec, facing, refine=refine)
         return pos, conf.cpu().numpy(), (logits, vals, origin, vs, R, dec, facing, readout)
+
+    def _front_or_back(self, x, vals, origin, vs, R, dec, facing, pos, logits, views):
+        """A labelled-sides reading kept, or replaced by the reading at the half turn when FrontNet
+        says the first saw the body from behind and the half turn's skeleton looks more like a front
+        (its logit higher). Returns (joints, logits, views, facing) of the reading kept; the facing of
+        a half-turn reading is FacingNet's turned half a turn, so the self-check's ``half_turn``
+        candidate is then the first reading."""
+        import torch
+
+        from autorig.models.frontnet import front_logit
+        from autorig.models.joint_decode import decode_joints
+        from autorig.models.jointnet import read_canonical
+
+        def score(p):
+            return float(front_logit(self.frontnet, vals, origin[None], np.array([vs]), p[None])[0])
+
+        first = score(pos)
+        if first >= 0.0:
+            return pos, logits, views, facing
+        with torch.inference_mode():
+            back = torch.as_tensor(facing).reshape(-1, 3) * torch.tensor([-1.0, 1.0, -1.0])
+            logits_b, views_b = read_canonical(self.jointnet, x, {**dec, "facing_check": False}, back)
+        pos_b = decode_joints(logits_b, vals, origin[None], np.array([vs]), R, dec, facing=back)[0]
+        if score(pos_b) > first:
+            return pos_b, logits_b, views_b, back
+        return pos, logits, views, facing
 
     def predict_facing(self, vals, vs: float):
         """(1, R, R, R) SDF tensor -> (1, 3) FacingNet forward direction, or None without a FacingNet."""

@@ -132,7 +132,7 @@ def save_checkpoint(path: str | Path, state: dict) -> Path:
 
 #: how the error lines name each network's checkpoints
 NET_NAMES = {"jointnet": "JointNet", "rotnet": "RotNet", "skinnet": "SkinNet", "facingnet": "FacingNet",
-             "refinenet": "RefineNet"}
+             "refinenet": "RefineNet", "frontnet": "FrontNet"}
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu", net: str | None = None) -> dict:

@@ -455,6 +455,32 @@ class RefineNetDataset(_ShardDataset):
                 "joint_mask": mask, "kind": self.kind_of(s)}
 
 
+class FrontNetDataset(RefineNetDataset):
+    """RefineNet's items (:class:`RefineNetDataset`) with ``front`` (): 1 when the side labels of
+    ``joints_in`` face the way the true skeleton faces (:func:`autorig.models.jointnet.facing_of_joints`,
+    about the vertical), else 0. A decoded skeleton read from behind has its labels the wrong way
+    round, so training swaps them (:func:`autorig.models.frontnet.swap_sides`) with probability
+    ``swap_prob``; the label follows the truth, so a prediction already named the wrong way round is a
+    back sample, and swapped a front one. Validation (no augmentation) swaps nothing: the trainer
+    scores each prediction against its own swap."""
+
+    def __init__(self, shards, swap_prob: float = 0.5, **kw):
+        self.swap_prob = float(swap_prob)
+        super().__init__(shards, **kw)
+
+    def __getitem__(self, i):
+        from autorig.models.jointnet import facing_of_joints
+
+        item = super().__getitem__(i)
+        jin = item["joints_in"]
+        if self.augment and np.random.default_rng([self.seed, self.epoch, int(i), 1]).random() < self.swap_prob:
+            jin, item["joint_mask"] = jin[_FLIP], item["joint_mask"][_FLIP]
+        f_in, f_gt = facing_of_joints(jin), facing_of_joints(item["joints"])
+        item["joints_in"] = np.ascontiguousarray(jin)
+        item["front"] = np.float32(f_in[0] * f_gt[0] + f_in[2] * f_gt[2] > 0)
+        return item
+
+
 # ----------------------------------------------------------------------------- SkinNet
 
 class SkinNetDataset(_ShardDataset):

@@ -13,8 +13,9 @@ WEIGHTS_DIR = Path(__file__).resolve().parent
 CHECKPOINTS = ("jointnet.pt", "rotnet.pt", "skinnet.pt")
 #: used when present: FacingNet's facing (autorig/models/facingnet.py). A labelled-sides JointNet, the
 #: shipped one, needs it to pick the quarter turn it reads the body in; an unlabelled one's skeleton
-#: decoder names the sides by it; RefineNet (autorig/models/refinenet.py) moves each decoded joint
-OPTIONAL_CHECKPOINTS = ("facingnet.pt", "refinenet.pt")
+#: decoder names the sides by it; RefineNet (autorig/models/refinenet.py) moves each decoded joint;
+#: FrontNet (autorig/models/frontnet.py) reads the body at the half turn when FacingNet faced it backwards
+OPTIONAL_CHECKPOINTS = ("facingnet.pt", "refinenet.pt", "frontnet.pt")
 
 
 def default_weights_dir() -> Path:
