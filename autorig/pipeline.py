@@ -90,7 +90,7 @@ class Pipeline:
     Args:
         weights: None for the shipped weights (``autorig.weights.load_default_weights``),
             a folder with ``jointnet.pt``, ``rotnet.pt`` and ``skinnet.pt`` (and, used when
-            present, ``facingnet.pt`` and ``refinenet.pt``), or a
+            present, ``facingnet.pt``, ``refinenet.pt`` and ``frontnet.pt``), or a
             :class:`Models` (any object with its ``predict_*`` methods and ``resolution``).
         device: torch device for the networks.
         max_vertices: meshes with more vertices run the networks on a decimated copy.

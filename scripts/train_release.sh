@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The recipe of the shipped weights, in fifteen stages; every step resumes after a kill (re-run the
+# The recipe of the shipped weights, in sixteen stages; every step resumes after a kill (re-run the
 # script: the builds skip finished shards, the trainers continue from last.pt).
 #
 #   1. base: configs/data/cpu.yaml (anny bodies), the three networks from scratch (the previous
@@ -66,14 +66,19 @@
 #      it) trained from scratch on stage 14's JointNet's own predictions (read with its FacingNet) on the
 #      training poses of 51 anny bodies of cpu_all and of the first draw of the real training characters,
 #      chosen on its predictions on cpu_all's validation split, exported with stage 14's four networks to
-#      RUNS/refinenet/export: the shipped weights (DRAWS_SKIN_RUNS=DIR names stage 14's runs folder;
+#      RUNS/refinenet/export: the release before (DRAWS_SKIN_RUNS=DIR names stage 14's runs folder;
 #      docs/releases/refinenet.md).
+#  16. frontnet: FrontNet (configs/frontnet.yaml: is a decoded skeleton's labelled front the body's front, from
+#      SDF patches around its joints) trained from scratch on the same JointNet's predictions as stage 15, and on
+#      a third draw of the real training characters (seed 2029) with its own predictions, its side labels swapped
+#      half of the time; exported with stage 15's five networks to RUNS/frontnet/export: the shipped weights
+#      (REFINENET_RUNS=DIR names stage 15's runs folder; docs/releases/frontnet.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
-#                sides_skin, facing, jitter, extra, more, draws_skin and refinenet only when named); BASE_WEIGHTS=DIR with
+#                sides_skin, facing, jitter, extra, more, draws_skin, refinenet and frontnet only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -517,4 +522,33 @@ if [[ " $STAGES " == *" refinenet "* ]]; then
   python scripts/export_weights.py --jointnet "$R14/export/jointnet.pt" --rotnet "$R14/export/rotnet.pt" \
     --skinnet "$R14/export/skinnet.pt" --facingnet "$R14/export/facingnet.pt" \
     --refinenet "$R15/refinenet/best.pt" --out "$R15/export"
+fi
+
+if [[ " $STAGES " == *" frontnet "* ]]; then
+  # 16. frontnet: stage 15's training predictions (the anny bodies and the first real draw) and validation
+  #     predictions, plus the third real draw and its predictions by the same JointNet; FrontNet from scratch,
+  #     exported beside stage 15's five networks
+  R15=${REFINENET_RUNS:-$RUNS/refinenet}
+  R16="$RUNS/frontnet"
+  DATA="$ROOT/cpu_all"
+  EXTRA="$ROOT/cpu_real_extra"
+  EXTRA3="$ROOT/cpu_real_extra3"
+  ANNY="$ROOT/cpu_all_first60"
+  real_draw "$EXTRA3" seed=2029 name=cpu_real_extra3
+  mkdir -p "$R16"
+  for part in 0/2 1/2; do
+    python scripts/predict_joints.py --checkpoint "$R15/export/jointnet.pt" --facing "$R15/export/facingnet.pt" \
+      --data "$EXTRA3" --split train --part "$part" --out "$R16/pred_train_real3.npz" --threads 1 &
+  done
+  wait
+  python scripts/predict_joints.py --checkpoint "$R15/export/jointnet.pt" --facing "$R15/export/facingnet.pt" \
+    --data "$EXTRA3" --split train --out "$R16/pred_train_real3.npz"
+  python scripts/train_frontnet.py --config configs/frontnet.yaml $(resume "$R16/frontnet") \
+    data.root="$ANNY" data.extra_train_roots="[$EXTRA,$EXTRA3]" data.val_root="$DATA" \
+    data.val_predictions="$R15/pred_val.npz" \
+    augment.predictions="[$R15/pred_train_anny.npz,$R15/pred_train_real.npz,$R16/pred_train_real3.npz]" \
+    augment.predicted_roots="[$ANNY,$EXTRA,$EXTRA3]" out_dir="$R16/frontnet" threads="$THREADS"
+  python scripts/export_weights.py --jointnet "$R15/export/jointnet.pt" --rotnet "$R15/export/rotnet.pt" \
+    --skinnet "$R15/export/skinnet.pt" --facingnet "$R15/export/facingnet.pt" \
+    --refinenet "$R15/export/refinenet.pt" --frontnet "$R16/frontnet/best.pt" --out "$R16/export"
 fi

@@ -351,3 +351,42 @@ def test_a_frontnet_beside_the_weights_is_loaded_and_keeps_the_rig_equivariant(c
     height = np.ptp(c.verts[:, 1])
     err = np.linalg.norm(mir.posed_joints[list(FLIP_PERMUTATION)] * m - base.posed_joints, axis=-1) / height
     assert np.median(err) < 1e-3 and err.max() < 0.05, err.round(4)   # as without FrontNet (above)
+
+
+def test_side_candidates_frontnet_calls_a_back_are_not_built(canonical_weights, monkeypatch):
+    """The second try's side hypotheses (limb swaps, the half turn) are skipped where FrontNet scores
+    their skeleton below ``FRONT_BACK_LOGIT``: a body's back named as its front. Without a FrontNet, or
+    above the knot, they are built as before."""
+    import autorig.models.frontnet as frontnet
+    from autorig.models.loader import Models
+    from autorig.pipeline import Pipeline
+    from autorig.selfcheck.stage import FRONT_BACK_LOGIT, Attempt, SelfCheckStage
+
+    c = humanoid("walk", n=3000, yaw=30.0)
+    base = Models.load(canonical_weights)
+    logit = {"value": 0.0}
+
+    class Fixed(torch.nn.Module):
+        pass
+
+    monkeypatch.setattr(frontnet, "front_logit", lambda model, *a, **k: np.array([logit["value"]]))
+    built = {}
+    for value in (FRONT_BACK_LOGIT - 1.0, FRONT_BACK_LOGIT + 1.0, None):
+        fn = None if value is None else Fixed()
+        # the first reading is kept (FrontNet above 0 for it); the knot is what the candidates meet
+        logit["value"] = 1.0
+        models = Models(base.jointnet, base.rotnet, base.skinnet, facingnet=base.facingnet, frontnet=fn)
+        pipe = Pipeline(weights=models)
+        prep = pipe.load((c.verts, c.faces), up_axis="Y")
+        sdf = pipe.voxelise(prep)
+        joints = pipe.joints(sdf)
+        rots = pipe.rotations(prep, sdf, joints)
+        skel = pipe.bind(joints, rots)
+        w = pipe.skin(prep, pipe.features(prep, sdf, joints), joints)
+        first = Attempt("first", joints, rots, skel, w, pipe.unpose(prep, skel, rots, w))
+        stage = SelfCheckStage.for_joints(pipe, prep, sdf, pipe.selfcheck_rules, joints)
+        logit["value"] = 0.0 if value is None else value
+        built[value] = {n: stage.candidate(n, first) is not None for n in ("swap_legs", "swap_both", "half_turn")}
+    assert built[None] == {"swap_legs": True, "swap_both": True, "half_turn": True}
+    assert built[FRONT_BACK_LOGIT + 1.0] == built[None]
+    assert built[FRONT_BACK_LOGIT - 1.0] == {"swap_legs": False, "swap_both": False, "half_turn": False}

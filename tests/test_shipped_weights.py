@@ -6,9 +6,10 @@ is in the test split of ``configs/data/cpu_real.yaml`` too, the data the weights
 fine-tuned on), posed with 4 poses of the anatomical random sampler at the config's seed,
 from its test-split pose ids. Mocap is switched off (``HERMETIC_POSES``): the poses, and so
 the result, are the same on every machine, with or without ``../shared`` or Debian's BVH
-clips. Measured on exactly these poses with the shipped weights (stage ``refinenet``: stage ``more``'s JointNet
-and RefineNet's offsets; model card): per pose 0.016, 0.027, 0.044, 0.052, mean 0.035 (stage ``draws_skin``,
-without RefineNet: 0.039; ``jitter``: 0.036; ``sides``: 0.038; ``descent``: 0.035; ``base``: 0.049).
+clips. Measured on exactly these poses with the shipped weights (stage ``frontnet``: stage ``more``'s JointNet,
+RefineNet's offsets and FrontNet's choice of reading; model card): per pose 0.016, 0.027, 0.044, 0.046, mean
+0.033 (stage ``refinenet``, without FrontNet: 0.035; ``draws_skin``, without RefineNet: 0.039; ``jitter``: 0.036;
+``sides``: 0.038; ``descent``: 0.035; ``base``: 0.049).
 Broken or untrained
 weights land far above the bound (random initialisation scores about 0.3 heights).
 """
@@ -19,7 +20,7 @@ import pytest
 
 from conftest import HERMETIC_POSES, REPO_ROOT
 
-#: Measured mean MPJPE of the shipped weights on these 4 poses (0.035, model card), with margin;
+#: Measured mean MPJPE of the shipped weights on these 4 poses (0.033, model card), with margin;
 #: stage ``draws_skin`` (0.039) and ``base`` (0.049) fail it.
 MPJPE_BOUND = 0.038
 
@@ -64,11 +65,11 @@ def test_shipped_weights_rig_a_held_out_character(held_out_character):
 #: Real test-split characters of ``configs/data/cpu_real.yaml`` and ``cpu_all.yaml``
 #: (``real_characters.yaml``), with the measured mean MPJPE of the shipped weights on the 4 poses
 #: below, and a bound with margin:
-#: - AnimatedHuman (Mixamo rig): per pose 0.023, 0.057, 0.022, 0.022, mean 0.031 (stage ``refinenet``;
-#:   ``more``: 0.032; ``jitter``: 0.029; ``sides``: 0.030; ``descent``: 0.032);
-#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.046, 0.036,
-#:   0.047, 0.058, mean 0.047 (stage ``refinenet``; ``more``: 0.053; ``jitter``: 0.055; ``sides``: 0.055;
-#:   ``descent``: 0.069). Built before the builder welded such
+#: - AnimatedHuman (Mixamo rig): per pose 0.023, 0.063, 0.022, 0.022, mean 0.032 (stage ``frontnet``;
+#:   ``refinenet``: 0.031; ``more``: 0.032; ``jitter``: 0.029; ``sides``: 0.030; ``descent``: 0.032);
+#: - Formal (Ultimate Modular Women, flat-shaded: about two vertices per face): 0.046, 0.042,
+#:   0.047, 0.060, mean 0.049 (stage ``frontnet``; ``refinenet``: 0.047; ``more``: 0.053; ``jitter``: 0.055;
+#:   ``sides``: 0.055; ``descent``: 0.069). Built before the builder welded such
 #:   meshes, its shards kept 10% of the ground-truth joints inside the legless decimated mesh; now 94%.
 REAL_CHARACTERS = {
     "rig_mixamo_named__AnimatedHuman": 0.055,
@@ -113,9 +114,9 @@ def test_shipped_weights_rig_a_held_out_real_character(held_out_real_character):
 #: The most common upload: a body in its exact T-pose or A-pose (40 degrees), at any yaw. Two held-out
 #: anny bodies of the test split of ``configs/data/cpu_all.yaml`` (the data the labelled-sides JointNet
 #: was trained on; one stylised, one not), 4 poses each, exact T- or A-poses drawn by the rest-pose
-#: source (3 T, 5 A) at the builder's random yaw. Measured with the shipped weights (stage ``refinenet``) on
-#: exactly these 8 meshes: 0.017, 0.016, 0.016, 0.018, 0.006, 0.005, 0.006, 0.006, mean 0.011, and no
-#: pair collapsed (stage ``more``, without RefineNet: mean 0.020; ``jitter``: 0.019; ``sides``: 0.019, none
+#: source (3 T, 5 A) at the builder's random yaw. Measured with the shipped weights (stage ``frontnet``, as
+#: ``refinenet``) on exactly these 8 meshes: 0.017, 0.016, 0.016, 0.018, 0.006, 0.005, 0.006, 0.006, mean 0.011,
+#: and no pair collapsed (stage ``more``, without RefineNet: mean 0.020; ``jitter``: 0.019; ``sides``: 0.019, none
 #: collapsed); the bound adds a margin that the release before fails. Stage ``descent`` (unlabelled pairs)
 #: scored a mean of 0.020 but collapsed the clavicles on 7 of the 8, which is what the first assertion catches.
 REST_POSE_BODIES = ("anny_00006", "anny_00026")

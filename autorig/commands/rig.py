@@ -45,8 +45,8 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-vertices", type=int, default=8000,
                    help="run the networks on a decimated copy above this many vertices (default: 8000)")
     p.add_argument("--weights", default=None, metavar="PATH",
-                   help="folder with jointnet.pt, rotnet.pt, skinnet.pt and optionally facingnet.pt and "
-                        "refinenet.pt (default: the shipped weights)")
+                   help="folder with jointnet.pt, rotnet.pt, skinnet.pt and optionally facingnet.pt, "
+                        "refinenet.pt and frontnet.pt (default: the shipped weights)")
     p.add_argument("--threads", type=int, default=None,
                    help="CPU threads for the networks (default: all cores but one, at least 1: the networks are "
                         "small, and on a busy machine torch's thread pool costs more than it gains)")

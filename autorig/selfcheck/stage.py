@@ -69,6 +69,11 @@ SWAP_MIN_SIDE_FLIPS = 1.5
 #: ... and the half turn when FacingNet's views agree less than this (good rigs have a median near
 #: 0.99). Chosen on validation (docs/selfcheck.md, "The second try").
 HALF_TURN_MAX_AGREEMENT = 0.8
+#: A side hypothesis (a limb swap or the half turn) whose skeleton FrontNet scores below this is a
+#: body's back named as its front, and is not built. On validation (release frontnet, both readings of
+#: all 542 poses) 427 of the 428 readings scored below it faced the wrong way; ungated, ``swap_both``
+#: turned a good test rig of an anny body (0.035 H) into a mirrored one (0.316 H).
+FRONT_BACK_LOGIT = -2.0
 
 
 def candidate_applies(name: str, checks: dict) -> bool:
@@ -262,6 +267,8 @@ class SelfCheckStage:
         if name.startswith("swap_"):
             perm = side_swap_permutation(name[5:])
             joints = Joints(j0.positions[perm], j0.confidence[perm], readout=getattr(j0, "readout", None))
+            if self.seen_from_behind(joints.positions, joints.readout):
+                return None
             rots = p.rotations(prep, sdf, joints)
             skel = p.bind(joints, rots)
             w = first.weights
@@ -274,6 +281,8 @@ class SelfCheckStage:
             pos = dict(readout.alternatives())[name]
             if np.abs(pos - j0.positions).max() < 1e-6:
                 return None
+            if name == "half_turn" and self.seen_from_behind(pos, readout):
+                return None
             return self.from_joints(name, Joints(np.asarray(pos, dtype=np.float64), j0.confidence,
                                                  readout=readout))
         if name == "template_fit":
@@ -283,6 +292,19 @@ class SelfCheckStage:
             return self.from_joints(name, Joints(np.asarray(pos, dtype=np.float64), j0.confidence,
                                                  readout=getattr(j0, "readout", None)))
         raise ValueError(f"unknown second-try candidate {name!r}")
+
+    def seen_from_behind(self, positions: np.ndarray, readout) -> bool:
+        """Whether FrontNet (when the weights have one, and the joints a readout of the SDF) calls the
+        skeleton ``positions`` (22, 3), network frame, a view of the body's back named as its front:
+        its logit below :data:`FRONT_BACK_LOGIT`."""
+        frontnet = getattr(getattr(self.pipe, "models", None), "frontnet", None)
+        if frontnet is None or readout is None:
+            return False
+        from autorig.models.frontnet import front_logit
+
+        logit = front_logit(frontnet, readout.vals, readout.origin, np.array([readout.voxel_size]),
+                            np.asarray(positions, dtype=np.float64)[None])[0]
+        return bool(logit < FRONT_BACK_LOGIT)
 
     # ------------------------------------------------------------------ all of it
     def run(self, first: Attempt) -> tuple[Attempt, SelfCheck]:

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
-from autorig.skeleton import BONE_FLIP_PERMUTATION, FLIP_PERMUTATION, NUM_JOINTS
+from autorig.skeleton import BONE_FLIP_PERMUTATION, FLIP_PERMUTATION
 
 _FLIP = np.asarray(FLIP_PERMUTATION)
 _BONE_FLIP = np.asarray(BONE_FLIP_PERMUTATION)
