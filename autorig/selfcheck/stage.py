@@ -71,8 +71,10 @@ SWAP_MIN_SIDE_FLIPS = 1.5
 HALF_TURN_MAX_AGREEMENT = 0.8
 #: A side hypothesis (a limb swap or the half turn) whose skeleton FrontNet scores below this is a
 #: body's back named as its front, and is not built. On validation (release frontnet, both readings of
-#: all 542 poses) 427 of the 428 readings scored below it faced the wrong way; ungated, ``swap_both``
-#: turned a good test rig of an anny body (0.035 H) into a mirrored one (0.316 H).
+#: all 542 poses, decoded joints) 427 of the 428 readings scored below it faced the wrong way; ungated,
+#: ``swap_both`` turned a good test rig of an anny body (0.035 H) into a mirrored one (0.316 H). The
+#: candidates are scored as built (refined joints; a limb swap renames part of the body), which the
+#: statistic did not measure: it is a knot far below 0, not a fitted one.
 FRONT_BACK_LOGIT = -2.0
 
 

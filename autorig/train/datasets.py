@@ -1,4 +1,4 @@
-"""Torch datasets for the three networks, read from dataset shards (docs/DESIGN.md).
+"""Torch datasets for the networks, read from dataset shards (docs/DESIGN.md).
 
 Each dataset loads the fields its network needs from every shard of a split into
 memory (float16 kept as stored) and indexes (shard, pose) pairs. Augmentation is
@@ -24,6 +24,8 @@ Augmentations:
   joints (autorig.geometry.geodesic.bone_distances), as they will be at inference, or
   with probability ``prediction_prob`` JointNet's own predicted joints and the bone
   distances measured from them (``scripts/predicted_features.py``).
+- RefineNet: JointNet's decoded joints (or the true joints with noise) jittered, and the mirror.
+- FrontNet: RefineNet's, and the side labels of the input joints swapped in place (its answer flips).
 """
 from __future__ import annotations
 
