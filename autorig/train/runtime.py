@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import random
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,12 +74,19 @@ def setup_runtime(device: str = "auto") -> Runtime:
 
 
 def cleanup_runtime(rt: Runtime) -> None:
+    """The end of a trainer's run. In a torchrun worker the process ends here, with exit status 0,
+    once every rank has reached this point: tearing down the gloo process group and its worker
+    threads at exit aborted a worker once in CI ("terminate called without an active exception",
+    SIGABRT after the run's checkpoints were written), so nothing is torn down; the operating system
+    reclaims the group. A run in one process returns."""
     if rt.distributed:
         import torch.distributed as dist
 
         if dist.is_initialized():
             dist.barrier()
-            dist.destroy_process_group()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
 
 
 def wrap_ddp(model: torch.nn.Module, rt: Runtime, sync_bn: bool = False) -> torch.nn.Module:
