@@ -25,7 +25,8 @@ import math
 import torch
 import torch.nn as nn
 
-from autorig.models.refinenet import frame_skeleton, joint_patches, mirror_inputs, skeleton_frame
+from autorig.models.refinenet import (frame_skeleton, inference_inputs, joint_patches, mirror_inputs, patch_encoder,
+                                     skeleton_frame)
 from autorig.skeleton import FLIP_PERMUTATION, NUM_JOINTS
 
 
@@ -50,13 +51,7 @@ class FrontNet(nn.Module):
                             hidden=int(hidden), resolution=int(resolution), clip_voxels=float(clip_voxels),
                             dropout=float(dropout))
         w, c, h = int(width), len(spacings), int(hidden)
-
-        def block(i, o, stride):
-            return nn.Sequential(nn.Conv3d(i, o, 3, stride=stride, padding=1, bias=False), nn.BatchNorm3d(o),
-                                 nn.ReLU(inplace=True))
-
-        self.patch_net = nn.Sequential(block(c, w, 1), block(w, 2 * w, 2), block(2 * w, 4 * w, 2),
-                                       block(4 * w, 4 * w, 1), nn.Flatten())
+        self.patch_net = patch_encoder(c, w)
         side = math.ceil(math.ceil(int(patch) / 2) / 2)   # after the two stride-2 convolutions
         self.joint_in = nn.Sequential(nn.Dropout(float(dropout)), nn.Linear(4 * w * side ** 3, h))
         self.joint_embed = nn.Embedding(NUM_JOINTS, h)
@@ -97,17 +92,8 @@ def front_logit(model: FrontNet, sdf, origin, voxel_size, joints, mirror: bool =
     Returns:
         (B,) float64.
     """
-    import numpy as np
-
-    from autorig.models.jointnet import sdf_to_input
-
-    p = next(model.parameters())
     with torch.inference_mode():
-        vals = torch.as_tensor(sdf, device=p.device).to(p.dtype)
-        vs = torch.as_tensor(np.asarray(voxel_size), device=p.device).to(p.dtype).reshape(-1)
-        x = sdf_to_input(vals, vs, model.hparams["clip_voxels"]).to(p.dtype)
-        o = torch.as_tensor(np.asarray(origin), device=p.device).to(p.dtype).reshape(-1, 3)
-        j = torch.as_tensor(np.asarray(joints), device=p.device).to(p.dtype)
+        x, o, vs, j = inference_inputs(model, sdf, origin, voxel_size, joints)
         out = model(x, o, vs, j)
         if mirror:
             out = (out + model(*mirror_inputs(x, o, vs, j))) / 2

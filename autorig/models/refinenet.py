@@ -96,6 +96,33 @@ def joint_patches(values: torch.Tensor, origin: torch.Tensor, voxel_size: torch.
     return torch.stack(chans, 1)
 
 
+def patch_encoder(channels: int, width: int) -> nn.Sequential:
+    """The 3D CNN that reads a joint's patches: (N, channels, P, P, P) -> (N, 4 * width * ceil(P / 4)^3)."""
+    def block(i, o, stride):
+        return nn.Sequential(nn.Conv3d(i, o, 3, stride=stride, padding=1, bias=False), nn.BatchNorm3d(o),
+                             nn.ReLU(inplace=True))
+
+    w = int(width)
+    return nn.Sequential(block(channels, w, 1), block(w, 2 * w, 2), block(2 * w, 4 * w, 2), block(4 * w, 4 * w, 1),
+                         nn.Flatten())
+
+
+def inference_inputs(model: nn.Module, sdf, origin, voxel_size, joints):
+    """numpy or torch inference inputs -> the tensors a patch network's forward takes, on its device and
+    in its dtype: (clipped SDF (B, R, R, R), origin (B, 3), voxel_size (B,), joints (B, J, 3))."""
+    import numpy as np
+
+    from autorig.models.jointnet import sdf_to_input
+
+    p = next(model.parameters())
+    vals = torch.as_tensor(sdf, device=p.device).to(p.dtype)
+    vs = torch.as_tensor(np.asarray(voxel_size), device=p.device).to(p.dtype).reshape(-1)
+    x = sdf_to_input(vals, vs, model.hparams["clip_voxels"]).to(p.dtype)
+    o = torch.as_tensor(np.asarray(origin), device=p.device).to(p.dtype).reshape(-1, 3)
+    j = torch.as_tensor(np.asarray(joints), device=p.device).to(p.dtype)
+    return x, o, vs, j
+
+
 def frame_skeleton(joints: torch.Tensor, frames: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
     """(B, J, 3) joints -> (B, J * 3) root-relative joints in the skeleton frame, over ``scale`` (B,)."""
     rel = joints - joints[:, ROOT:ROOT + 1]
@@ -118,13 +145,7 @@ class RefineNet(nn.Module):
                             hidden=int(hidden), max_offset=float(max_offset), resolution=int(resolution),
                             clip_voxels=float(clip_voxels))
         w, c = int(width), len(spacings)
-
-        def block(i, o, stride):
-            return nn.Sequential(nn.Conv3d(i, o, 3, stride=stride, padding=1, bias=False), nn.BatchNorm3d(o),
-                                 nn.ReLU(inplace=True))
-
-        self.patch_net = nn.Sequential(block(c, w, 1), block(w, 2 * w, 2), block(2 * w, 4 * w, 2),
-                                       block(4 * w, 4 * w, 1), nn.Flatten())
+        self.patch_net = patch_encoder(c, w)
         side = math.ceil(math.ceil(int(patch) / 2) / 2)   # after the two stride-2 convolutions
         n_patch = 4 * w * side ** 3
         self.skeleton_net = nn.Sequential(nn.Linear(NUM_JOINTS * 3, hidden), nn.BatchNorm1d(hidden),
@@ -196,17 +217,8 @@ def refine_joints(model: RefineNet, sdf, origin, voxel_size, joints, mirror: boo
     Returns:
         (B, J, 3) float64.
     """
-    import numpy as np
-
-    from autorig.models.jointnet import sdf_to_input
-
-    p = next(model.parameters())
     with torch.inference_mode():
-        vals = torch.as_tensor(sdf, device=p.device).to(p.dtype)
-        vs = torch.as_tensor(np.asarray(voxel_size), device=p.device).to(p.dtype).reshape(-1)
-        x = sdf_to_input(vals, vs, model.hparams["clip_voxels"]).to(p.dtype)
-        o = torch.as_tensor(np.asarray(origin), device=p.device).to(p.dtype).reshape(-1, 3)
-        j = torch.as_tensor(np.asarray(joints), device=p.device).to(p.dtype)
+        x, o, vs, j = inference_inputs(model, sdf, origin, voxel_size, joints)
         out = model(x, o, vs, j)
         if mirror:
             xm, om, vm, jm = mirror_inputs(x, o, vs, j)
