@@ -82,6 +82,16 @@ profiles:
     augment: {yaw90: false, facing_noise_deg: 15.0}
     decode: {method: argmax, canonical: true, mirror_tta: true}
     train: {batch_size: 2, lr: 1.0e-3, epochs: 12}
+  cpu_wide:
+    # cpu_sides at twice the width (242K parameters against 63K), from scratch: the 16-channel network's
+    # training BCE sat at its validation BCE (0.0058 both) and its validation was flat over its last
+    # 2 CPU-hours, so it underfits. On the 2-core machine a step costs 1.2x the narrow one's
+    model: {resolution: 64, channels: 32, stacks: 2, depth: 4, sigma: 3.27, stem: strided}
+    loss: {symmetric_pairs: false}
+    augment: {yaw90: false, facing_noise_deg: 30.0}
+    decode: {method: argmax, canonical: true, mirror_tta: true}
+    train: {batch_size: 2, lr: 1.0e-3, epochs: 8, val_every_steps: 500, val_max_batches: 80,
+            best_metric: val/kind_mean/mpjpe}
   paper:
     # Kim et al. 2021: 88^3 in, 44^3 heatmaps, 24 base channels, sigma 4.5 voxels at 88; Adam 3e-4, batch 4
     model: {resolution: 88, channels: 24, stacks: 2, depth: 3, sigma: 4.5, stem: full}

@@ -73,12 +73,17 @@
 #      a third draw of the real training characters (seed 2029) with its own predictions, its side labels swapped
 #      half of the time; exported with stage 15's five networks to RUNS/frontnet/export: the shipped weights
 #      (REFINENET_RUNS=DIR names stage 15's runs folder; docs/releases/frontnet.md).
+#  17. wide: JointNet at twice the width (configs/jointnet.yaml profile cpu_wide: 32 channels, labelled sides)
+#      from scratch on cpu_all and the first and third draws of the real training characters, over several
+#      sessions: its resumable state is kept under training/ (scripts/training_state.sh save RUNS/wide at the
+#      end of a session; restore, done here, on a new machine); exported beside stage 16's other five networks
+#      to RUNS/wide/export (FRONTNET_RUNS=DIR names stage 16's runs folder; docs/releases/wide.md).
 #
 #   bash scripts/train_release.sh [DATA_ROOT] [RUNS_DIR]
 #
 # Environment knobs (defaults are the shipped weights' settings, see autorig/weights/README.md):
 #   STAGES       which stages to run (default "base finetune refine weld cross elbow descent"; stages sides,
-#                sides_skin, facing, jitter, extra, more, draws_skin, refinenet and frontnet only when named); BASE_WEIGHTS=DIR with
+#                sides_skin, facing, jitter, extra, more, draws_skin, refinenet, frontnet and wide only when named); BASE_WEIGHTS=DIR with
 #                STAGES=finetune starts stage 2 from DIR's jointnet.pt/rotnet.pt/skinnet.pt (e.g. the
 #                release before); FT_RUNS=DIR with STAGES=refine names stage 2's runs folder, and
 #                REFINE_RUNS, WELD_RUNS, CROSS_RUNS, ELBOW_RUNS those of stages 3-6 for the stages after them
@@ -551,4 +556,23 @@ if [[ " $STAGES " == *" frontnet "* ]]; then
   python scripts/export_weights.py --jointnet "$R15/export/jointnet.pt" --rotnet "$R15/export/rotnet.pt" \
     --skinnet "$R15/export/skinnet.pt" --facingnet "$R15/export/facingnet.pt" \
     --refinenet "$R15/export/refinenet.pt" --frontnet "$R16/frontnet/best.pt" --out "$R16/export"
+fi
+
+if [[ " $STAGES " == *" wide "* ]]; then
+  # 17. wide: the 32-channel JointNet from scratch; the trainer keeps its best checkpoint by the kinds' mean
+  #     validation MPJPE (160 poses read in the true facing), and that one is exported with stage 16's others
+  R16=${FRONTNET_RUNS:-$RUNS/frontnet}
+  R17="$RUNS/wide"
+  DATA="$ROOT/cpu_all"
+  EXTRA="$ROOT/cpu_real_extra"
+  EXTRA3="$ROOT/cpu_real_extra3"
+  python scripts/build_dataset.py --config configs/data/cpu_all.yaml --out "$DATA" "${LIMIT_ARG[@]}"
+  real_draw "$EXTRA"
+  real_draw "$EXTRA3" seed=2029 name=cpu_real_extra3
+  bash scripts/training_state.sh restore "$R17"
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R17/jointnet") profile=cpu_wide \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA3]" out_dir="$R17/jointnet" threads="$THREADS"
+  python scripts/export_weights.py --jointnet "$R17/jointnet/best.pt" --rotnet "$R16/export/rotnet.pt" \
+    --skinnet "$R16/export/skinnet.pt" --facingnet "$R16/export/facingnet.pt" \
+    --refinenet "$R16/export/refinenet.pt" --frontnet "$R16/export/frontnet.pt" --out "$R17/export"
 fi

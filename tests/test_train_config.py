@@ -30,6 +30,19 @@ def test_shipped_configs_have_both_profiles(net):
         assert paper["model"]["stacks"] == 2 and paper["model"]["sigma"] == 4.5
 
 
+def test_wide_profile_is_the_labelled_sides_network_at_twice_the_width():
+    """cpu_wide must stay a network the pipeline reads as it reads cpu_sides (labelled sides, turned
+    to face +Z, argmax): only its width, facing jitter and schedule differ."""
+    sides = load_config(REPO / "configs" / "jointnet.yaml", ["profile=cpu_sides"])
+    wide = load_config(REPO / "configs" / "jointnet.yaml", ["profile=cpu_wide"])
+    assert wide["model"]["channels"] == 2 * sides["model"]["channels"] == 32
+    for k in ("resolution", "stacks", "depth", "sigma", "stem", "norm"):
+        assert wide["model"][k] == sides["model"][k], k
+    assert wide["loss"]["symmetric_pairs"] is False and wide["augment"]["yaw90"] is False
+    assert wide["decode"]["canonical"] is True and wide["decode"]["method"] == "argmax"
+    assert wide["train"]["init_from"] is None     # from scratch: the narrow weights do not fit
+
+
 def test_overrides_are_typed_and_checked(tmp_path):
     p = tmp_path / "c.yaml"
     p.write_text("profile: a\nx: 1\nsub: {lr: 0.1, name: n}\nprofiles:\n  a: {x: 2}\n  b: {x: 3, sub: {lr: 0.5}}\n")
