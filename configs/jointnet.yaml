@@ -90,7 +90,7 @@ profiles:
     loss: {symmetric_pairs: false}
     augment: {yaw90: false, facing_noise_deg: 30.0}
     decode: {method: argmax, canonical: true, mirror_tta: true}
-    train: {batch_size: 2, lr: 1.0e-3, epochs: 8, val_every_steps: 500, val_max_batches: 80,
+    train: {batch_size: 2, lr: 1.0e-3, epochs: 6, val_every_steps: 1000, val_max_batches: 80,
             best_metric: val/kind_mean/mpjpe}
   paper:
     # Kim et al. 2021: 88^3 in, 44^3 heatmaps, 24 base channels, sigma 4.5 voxels at 88; Adam 3e-4, batch 4
