@@ -83,9 +83,10 @@ profiles:
     decode: {method: argmax, canonical: true, mirror_tta: true}
     train: {batch_size: 2, lr: 1.0e-3, epochs: 12}
   cpu_wide:
-    # cpu_sides at twice the width (242K parameters against 63K), from scratch: the 16-channel network's
-    # training BCE sat at its validation BCE (0.0058 both) and its validation was flat over its last
-    # 2 CPU-hours, so it underfits. On the 2-core machine a step costs 1.2x the narrow one's
+    # cpu_sides at twice the width (242K parameters against 63K), from scratch (the narrow weights do not
+    # fit): the 16-channel network's training BCE sat at its validation BCE (0.0058 both) with its
+    # validation flat, as a network short of capacity would. On the 2-core machine a step costs 1.2x the
+    # narrow one's. Not shipped yet (docs/releases/wide.md)
     model: {resolution: 64, channels: 32, stacks: 2, depth: 4, sigma: 3.27, stem: strided}
     loss: {symmetric_pairs: false}
     augment: {yaw90: false, facing_noise_deg: 30.0}
