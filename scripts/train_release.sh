@@ -74,8 +74,8 @@
 #      half of the time; exported with stage 15's five networks to RUNS/frontnet/export: the shipped weights
 #      (REFINENET_RUNS=DIR names stage 15's runs folder; docs/releases/frontnet.md).
 #  17. wide: JointNet at twice the width (configs/jointnet.yaml profile cpu_wide: 32 channels, labelled sides)
-#      from scratch on cpu_all and the first and third draws of the real training characters, over several
-#      sessions: its resumable state is kept under training/ (scripts/training_state.sh save RUNS/wide at the
+#      from scratch on cpu_all and the first and third draws of the real training characters, resumable
+#      across sessions: its state is kept under training/ (scripts/training_state.sh save RUNS/wide at the
 #      end of a session; restore, done here, on a new machine); exported beside stage 16's other five networks
 #      to RUNS/wide/export (FRONTNET_RUNS=DIR names stage 16's runs folder; docs/releases/wide.md).
 #
