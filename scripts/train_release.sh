@@ -559,8 +559,9 @@ if [[ " $STAGES " == *" frontnet "* ]]; then
 fi
 
 if [[ " $STAGES " == *" wide "* ]]; then
-  # 17. wide: the 32-channel JointNet from scratch; the trainer keeps its best checkpoint by the kinds' mean
-  #     validation MPJPE (160 poses read in the true facing), and that one is exported with stage 16's others
+  # 17. wide: the 32-channel JointNet from scratch, then continued; each trainer keeps its best checkpoint by
+  #     the kinds' mean validation MPJPE (160 poses read in the true facing), and the second's is exported
+  #     with stage 16's others
   R16=${FRONTNET_RUNS:-$RUNS/frontnet}
   R17="$RUNS/wide"
   DATA="$ROOT/cpu_all"
@@ -572,7 +573,13 @@ if [[ " $STAGES " == *" wide "* ]]; then
   bash scripts/training_state.sh restore "$R17"
   python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R17/jointnet") profile=cpu_wide \
     data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA3]" out_dir="$R17/jointnet" threads="$THREADS"
-  python scripts/export_weights.py --jointnet "$R17/jointnet/best.pt" --rotnet "$R16/export/rotnet.pt" \
+  # the first run (training/ holds it finished) saw 52 of cpu_all's anny shards, all its machine had
+  # (docs/releases/wide.md); the second continues from its best on the full split, at a lower learning
+  # rate, with a new schedule
+  python scripts/train_jointnet.py --config configs/jointnet.yaml $(resume "$R17/jointnet2") profile=cpu_wide \
+    data.root="$DATA" data.extra_train_roots="[$EXTRA,$EXTRA3]" out_dir="$R17/jointnet2" threads="$THREADS" \
+    train.init_from="$R17/jointnet/best.pt" train.lr=3.0e-4 train.epochs=3
+  python scripts/export_weights.py --jointnet "$R17/jointnet2/best.pt" --rotnet "$R16/export/rotnet.pt" \
     --skinnet "$R16/export/skinnet.pt" --facingnet "$R16/export/facingnet.pt" \
     --refinenet "$R16/export/refinenet.pt" --frontnet "$R16/export/frontnet.pt" --out "$R17/export"
 fi
